@@ -1,0 +1,30 @@
+"""The plant: robot model, whiteboard, kinematics and the simulator."""
+
+from .kinematics import PEN_DOWN, pen_jacobian, pen_pose, pen_position, pen_positions, solve_ik
+from .model import (
+    CRANE_X7_JOINTS,
+    CRANE_X7_WRITING_POSE,
+    RobotModel,
+    crane_x7_urdf_path,
+    load_crane_x7,
+    load_robot,
+)
+from .plant import Plant
+from .whiteboard import Whiteboard
+
+__all__ = [
+    "CRANE_X7_JOINTS",
+    "CRANE_X7_WRITING_POSE",
+    "PEN_DOWN",
+    "Plant",
+    "RobotModel",
+    "Whiteboard",
+    "crane_x7_urdf_path",
+    "load_crane_x7",
+    "load_robot",
+    "pen_jacobian",
+    "pen_pose",
+    "pen_position",
+    "pen_positions",
+    "solve_ik",
+]

@@ -1,0 +1,100 @@
+"""Pen-tip kinematics: forward kinematics, Jacobians and a small inverse-kinematics solver."""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+from ..errors import InvalidInput, UnreachableBoard
+from .model import RobotModel
+
+#: Pen pointing straight down: the hand rotated 180° about the world y axis.
+PEN_DOWN = np.array([[-1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, -1.0]])
+
+
+def _check_q(robot: RobotModel, q) -> np.ndarray:
+    q = np.asarray(q, dtype=float)
+    if q.shape != (robot.nq,):
+        raise InvalidInput(f"joint angles must have shape ({robot.nq},), got {q.shape}")
+    if not np.all(np.isfinite(q)):
+        raise InvalidInput(f"joint angles must be finite, got {q}")
+    return q
+
+
+def pen_pose(robot: RobotModel, q, data: pin.Data | None = None) -> pin.SE3:
+    """Pose of the pen-tip frame in the world for joint angles q [rad], (nq,)."""
+    q = _check_q(robot, q)
+    data = data or robot.model.createData()
+    pin.framesForwardKinematics(robot.model, data, q)
+    return pin.SE3(data.oMf[robot.pen_frame_id])
+
+
+def pen_position(robot: RobotModel, q, data: pin.Data | None = None) -> np.ndarray:
+    """Pen-tip position in the world [m], (3,)."""
+    return np.array(pen_pose(robot, q, data).translation)
+
+
+def pen_positions(robot: RobotModel, qs: np.ndarray) -> np.ndarray:
+    """Pen-tip positions [m], (T, 3), for a joint trajectory qs [rad], (T, nq)."""
+    qs = np.asarray(qs, dtype=float)
+    if qs.ndim != 2 or qs.shape[1] != robot.nq:
+        raise InvalidInput(f"joint trajectory must have shape (T, {robot.nq}), got {qs.shape}")
+    data = robot.model.createData()
+    out = np.empty((len(qs), 3))
+    fid = robot.pen_frame_id
+    for i, q in enumerate(qs):
+        pin.framesForwardKinematics(robot.model, data, q)
+        out[i] = data.oMf[fid].translation
+    return out
+
+
+def pen_jacobian(robot: RobotModel, q, data: pin.Data | None = None) -> np.ndarray:
+    """Pen-tip Jacobian in the world-aligned frame, (6, nv): rows [linear; angular]."""
+    q = _check_q(robot, q)
+    data = data or robot.model.createData()
+    return np.array(
+        pin.computeFrameJacobian(
+            robot.model, data, q, robot.pen_frame_id, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+        )
+    )
+
+
+def solve_ik(
+    robot: RobotModel,
+    position: np.ndarray,
+    rotation: np.ndarray = PEN_DOWN,
+    q0: np.ndarray | None = None,
+    locked: tuple[int, ...] = (),
+    iters: int = 200,
+    tol: float = 1e-9,
+    damping: float = 1e-6,
+) -> np.ndarray:
+    """Joint angles [rad] that put the pen frame at ``position`` [m] with ``rotation``.
+
+    Damped least squares on the frame error; joints in ``locked`` keep their value from q0.
+    Raises :class:`UnreachableBoard` if the pose is not reached within joint limits.
+    """
+    model = robot.model
+    data = model.createData()
+    q = robot.reference_pose.copy() if q0 is None else _check_q(robot, q0).copy()
+    target = pin.SE3(np.asarray(rotation, float), np.asarray(position, float))
+    free = [i for i in range(robot.nv) if i not in locked]
+    lo, hi = robot.lower_limit, robot.upper_limit
+    err = np.full(6, np.inf)
+    for _ in range(iters):
+        pin.framesForwardKinematics(model, data, q)
+        err = pin.log6(data.oMf[robot.pen_frame_id].actInv(target)).vector
+        if err @ err < tol:
+            break
+        J = pin.computeFrameJacobian(model, data, q, robot.pen_frame_id, pin.ReferenceFrame.LOCAL)
+        Jf = J[:, free]
+        dq = Jf.T @ np.linalg.solve(Jf @ Jf.T + damping * np.eye(6), err)
+        q[free] = np.clip(q[free] + dq, lo[free], hi[free])
+    pin.framesForwardKinematics(model, data, q)
+    pos_err = np.linalg.norm(data.oMf[robot.pen_frame_id].translation - target.translation)
+    if pos_err > 1e-4 or not np.all(np.isfinite(q)):
+        raise UnreachableBoard(
+            f"pen pose at {np.round(position, 4).tolist()} m is not reachable within the joint "
+            f"limits (closest position error {pos_err * 1000:.1f} mm)"
+        )
+    return q

@@ -1,0 +1,537 @@
+"""Evaluation of written characters: drawings, IoU, distances and joint-angle errors.
+
+A *drawing* is a list of polylines of pen-tip positions on the board [m], each of
+shape (n, 2) (x to the right, y up). :func:`ink_polylines` turns a simulated pen-tip
+trace into a drawing. Two drawings are compared on ONE shared :class:`Canvas`:
+
+* :func:`iou_of_drawings` rasterises both with a round pen of width ``pen_width`` and
+  returns intersection over union of the inked pixels (the paper's IoU);
+* :func:`mean_symmetric_distance` is the mean distance between the two pen paths [m];
+* :func:`angular_error_mse` is the paper's joint-angle error between the upper layer's
+  command and the response [rad^2];
+* :func:`save_comparison_png` writes the paper-style overlay image.
+
+Raster convention: pixel (row, col) covers the board square
+``x in [x_min + col / px_per_m, x_min + (col + 1) / px_per_m)`` and
+``y in (y_max - (row + 1) / px_per_m, y_max - row / px_per_m]``; rows go top-down, so
+board y up is image up. A pixel is inked when its centre lies within half the pen
+width of a polyline (the exact Minkowski sum of the path and a disk).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from ._io import check_writable, write_bytes_atomic
+from .characters import resample_polyline
+from .errors import InvalidInput
+
+__all__ = [
+    "Canvas",
+    "ink_polylines",
+    "rasterize",
+    "iou",
+    "iou_of_drawings",
+    "mean_symmetric_distance",
+    "angular_error_mse",
+    "angular_error_signed_sum",
+    "save_comparison_png",
+]
+
+#: Default raster resolution [px/m]: 0.25 mm per pixel.
+DEFAULT_PX_PER_M = 4000.0
+#: Default pen (marker) width [m].
+DEFAULT_PEN_WIDTH = 0.002
+#: Largest canvas, in pixels, that :class:`Canvas` accepts.
+MAX_CANVAS_PIXELS = 100_000_000
+
+#: Colours of :func:`save_comparison_png`, BGR.
+REFERENCE_BGR = (170, 170, 255)
+OUTPUT_BGR = (0, 0, 0)
+
+Polylines = Sequence[np.ndarray]
+
+
+# ----------------------------------------------------------------------------- checks
+
+
+def _positive(name: str, value: object) -> float:
+    try:
+        v = float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        raise InvalidInput(f"{name} must be a positive finite number, got {value!r}") from None
+    if not (math.isfinite(v) and v > 0):
+        raise InvalidInput(f"{name} must be a positive finite number, got {value!r}")
+    return v
+
+
+def _polylines(polylines: Polylines, name: str) -> list[np.ndarray]:
+    """Validate a drawing; return its non-empty polylines as float64 (n, 2) arrays."""
+    if isinstance(polylines, np.ndarray) and polylines.ndim == 2:
+        raise InvalidInput(
+            f"{name} must be a list of (n, 2) polylines, got one array of shape "
+            f"{polylines.shape}; wrap it in a list"
+        )
+    try:
+        items = list(polylines)
+    except TypeError:
+        raise InvalidInput(
+            f"{name} must be a list of (n, 2) polylines, got {type(polylines).__name__}"
+        ) from None
+    out = []
+    for i, line in enumerate(items):
+        p = np.asarray(line, dtype=np.float64)
+        if p.ndim != 2 or p.shape[1] != 2:
+            raise InvalidInput(f"{name}[{i}] must have shape (n, 2), got shape {p.shape}")
+        if p.shape[0] == 0:
+            continue
+        if not np.all(np.isfinite(p)):
+            raise InvalidInput(f"{name}[{i}] contains non-finite values (NaN or inf)")
+        out.append(p)
+    return out
+
+
+def _angles_pair(theta_upper: np.ndarray, theta_res: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    a = np.asarray(theta_upper, dtype=np.float64)
+    b = np.asarray(theta_res, dtype=np.float64)
+    if a.ndim != 2 or a.shape[0] < 1 or a.shape[1] < 1:
+        raise InvalidInput(
+            f"theta_upper must have shape (T, n) with T, n >= 1, got shape {a.shape}"
+        )
+    if b.shape != a.shape:
+        raise InvalidInput(
+            f"theta_res must have the same shape as theta_upper {a.shape}, got shape {b.shape}"
+        )
+    for name, arr in (("theta_upper", a), ("theta_res", b)):
+        if not np.all(np.isfinite(arr)):
+            raise InvalidInput(f"{name} contains non-finite values (NaN or inf)")
+    return a, b
+
+
+# ----------------------------------------------------------------------------- traces
+
+
+def ink_polylines(xy: np.ndarray, ink: np.ndarray) -> list[np.ndarray]:
+    """Split a pen-tip trace into the polylines drawn while the pen touches the board.
+
+    Parameters
+    ----------
+    xy:
+        Pen-tip positions on the board [m], shape (T, 2).
+    ink:
+        Whether the pen leaves ink at each sample, shape (T,), bool (or 0/1 integers).
+
+    Returns
+    -------
+    list of arrays of shape (n, 2) [m], one per run of consecutive True samples, in
+    time order; a run of one sample gives a one-point polyline (a dot).
+    """
+    p = np.asarray(xy, dtype=np.float64)
+    m = np.asarray(ink)
+    if p.ndim != 2 or p.shape[1] != 2:
+        raise InvalidInput(f"xy must have shape (T, 2), got shape {p.shape}")
+    if m.shape != (p.shape[0],):
+        raise InvalidInput(
+            f"ink must have shape (T,) = ({p.shape[0]},) to match xy {p.shape}, got shape {m.shape}"
+        )
+    if m.dtype != bool:
+        if not (np.issubdtype(m.dtype, np.integer) and np.all((m == 0) | (m == 1))):
+            raise InvalidInput(f"ink must be boolean (or 0/1 integers), got dtype {m.dtype}")
+        m = m.astype(bool)
+    edges = np.diff(np.concatenate(([0], m.astype(np.int8), [0])))
+    starts = np.flatnonzero(edges == 1)
+    stops = np.flatnonzero(edges == -1)
+    return [p[a:b].copy() for a, b in zip(starts, stops)]
+
+
+# ----------------------------------------------------------------------------- canvas
+
+
+@dataclass(frozen=True)
+class Canvas:
+    """A rectangle of the board [m] and its raster resolution [px/m].
+
+    ``shape`` is (H, W) = (ceil((y_max - y_min) * px_per_m), ceil((x_max - x_min) * px_per_m)).
+    """
+
+    x_min: float
+    x_max: float
+    y_min: float
+    y_max: float
+    px_per_m: float = DEFAULT_PX_PER_M
+
+    def __post_init__(self) -> None:
+        for name in ("x_min", "x_max", "y_min", "y_max"):
+            v = getattr(self, name)
+            try:
+                ok = math.isfinite(float(v))
+            except (TypeError, ValueError):
+                ok = False
+            if not ok:
+                raise InvalidInput(f"Canvas.{name} must be a finite number [m], got {v!r}")
+        _positive("Canvas.px_per_m", self.px_per_m)
+        if not self.x_max > self.x_min:
+            raise InvalidInput(
+                f"Canvas needs x_max > x_min, got x_min={self.x_min!r}, x_max={self.x_max!r}"
+            )
+        if not self.y_max > self.y_min:
+            raise InvalidInput(
+                f"Canvas needs y_max > y_min, got y_min={self.y_min!r}, y_max={self.y_max!r}"
+            )
+        h, w = self.shape
+        if h * w > MAX_CANVAS_PIXELS:
+            raise InvalidInput(
+                f"Canvas of {h} x {w} px exceeds {MAX_CANVAS_PIXELS} px; lower px_per_m "
+                f"(now {self.px_per_m}) or the board extent"
+            )
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """Raster shape (H, W) [px]."""
+        w = max(1, math.ceil((self.x_max - self.x_min) * self.px_per_m - 1e-9))
+        h = max(1, math.ceil((self.y_max - self.y_min) * self.px_per_m - 1e-9))
+        return h, w
+
+    def to_pixels(self, points: np.ndarray) -> np.ndarray:
+        """Board points [m], shape (n, 2) -> continuous pixel coordinates (col, row), shape (n, 2).
+
+        Pixel (row, col) spans [col, col + 1) x [row, row + 1); its centre is at
+        (col + 0.5, row + 0.5).
+        """
+        p = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+        cols = (p[:, 0] - self.x_min) * self.px_per_m
+        rows = (self.y_max - p[:, 1]) * self.px_per_m
+        return np.column_stack((cols, rows))
+
+    @classmethod
+    def around(
+        cls, *polyline_lists: Polylines, margin: float = 0.01, px_per_m: float = DEFAULT_PX_PER_M
+    ) -> "Canvas":
+        """The smallest canvas holding every point of every given drawing, plus ``margin`` [m].
+
+        Pass all drawings that will be compared so they share one canvas. Raises
+        :class:`InvalidInput` if the drawings hold no point at all.
+        """
+        try:
+            margin_f = float(margin)
+        except (TypeError, ValueError):
+            margin_f = float("nan")
+        if not (math.isfinite(margin_f) and margin_f >= 0):
+            raise InvalidInput(f"margin must be a finite number >= 0 [m], got {margin!r}")
+        ppm = _positive("px_per_m", px_per_m)
+        lines = [
+            p for i, d in enumerate(polyline_lists) for p in _polylines(d, f"polyline_lists[{i}]")
+        ]
+        if not lines:
+            raise InvalidInput("Canvas.around: the given drawings contain no point")
+        pts = np.concatenate(lines)
+        lo = pts.min(axis=0) - margin_f
+        hi = pts.max(axis=0) + margin_f
+        pad = np.maximum(0.0, 1.0 / ppm - (hi - lo)) / 2  # at least one pixel each way
+        lo, hi = lo - pad, hi + pad
+        return cls(float(lo[0]), float(hi[0]), float(lo[1]), float(hi[1]), ppm)
+
+
+# ----------------------------------------------------------------------------- raster
+
+
+def _segments(lines: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """Start and end points (k, 2) of every segment; a dot is a zero-length segment."""
+    a = [p[:-1] if len(p) > 1 else p for p in lines]
+    b = [p[1:] if len(p) > 1 else p for p in lines]
+    return np.concatenate(a), np.concatenate(b)
+
+
+def _paint_capsules(img: np.ndarray, p0: np.ndarray, p1: np.ndarray, radius: float) -> None:
+    """Set every pixel whose centre is within ``radius`` [px] of a segment p0-p1 (pixel coords)."""
+    h, w = img.shape
+    max_len = max(2.0 * radius, 2.0)
+    # cut long segments into pieces no longer than max_len: same union, bounded windows
+    d = p1 - p0
+    n_pieces = np.maximum(1, np.ceil(np.hypot(d[:, 0], d[:, 1]) / max_len)).astype(np.int64)
+    seg = np.repeat(np.arange(len(p0)), n_pieces)
+    first = np.repeat(np.cumsum(n_pieces) - n_pieces, n_pieces)
+    j = np.arange(len(seg)) - first
+    t0 = (j / n_pieces[seg])[:, None]
+    t1 = ((j + 1) / n_pieces[seg])[:, None]
+    q0 = p0[seg] + t0 * d[seg]
+    q1 = p0[seg] + t1 * d[seg]
+
+    size = int(math.ceil(max_len + 2.0 * radius)) + 2
+    offs = np.arange(size)
+    chunk = max(1, (1 << 17) // (size * size))
+    r2 = radius * radius
+    for k in range(0, len(q0), chunk):
+        a, b = q0[k : k + chunk], q1[k : k + chunk]
+        c0 = np.ceil(np.minimum(a[:, 0], b[:, 0]) - radius - 0.5).astype(np.int64)
+        r0 = np.ceil(np.minimum(a[:, 1], b[:, 1]) - radius - 0.5).astype(np.int64)
+        cols = c0[:, None, None] + offs[None, None, :]
+        rows = r0[:, None, None] + offs[None, :, None]
+        dx, dy = (b - a)[:, 0, None, None], (b - a)[:, 1, None, None]
+        wx = cols + 0.5 - a[:, 0, None, None]
+        wy = rows + 0.5 - a[:, 1, None, None]
+        dd = dx * dx + dy * dy
+        t = np.clip((wx * dx + wy * dy) / np.where(dd > 0, dd, 1.0), 0.0, 1.0)
+        ex, ey = wx - t * dx, wy - t * dy
+        hit = (ex * ex + ey * ey <= r2) & (cols >= 0) & (cols < w) & (rows >= 0) & (rows < h)
+        rr, cc = np.broadcast_to(rows, hit.shape)[hit], np.broadcast_to(cols, hit.shape)[hit]
+        img[rr, cc] = True
+    # the pixel under every vertex, so that even a 1 px pen never vanishes
+    v = np.floor(np.concatenate((p0, p1))).astype(np.int64)
+    ok = (v[:, 0] >= 0) & (v[:, 0] < w) & (v[:, 1] >= 0) & (v[:, 1] < h)
+    img[v[ok, 1], v[ok, 0]] = True
+
+
+def rasterize(
+    polylines: Polylines, canvas: Canvas, pen_width: float = DEFAULT_PEN_WIDTH
+) -> np.ndarray:
+    """Ink image of a drawing made with a round pen.
+
+    Parameters
+    ----------
+    polylines:
+        The drawing: list of board positions [m], each of shape (n, 2).
+    canvas:
+        Board rectangle and resolution; ink outside it is clipped.
+    pen_width:
+        Pen diameter [m], > 0; at least one pixel is used.
+
+    Returns
+    -------
+    bool array of shape ``canvas.shape`` = (H, W); row 0 is the top (largest y).
+    Round caps and joins: the inked set is the path swept by a disk of diameter
+    ``pen_width``, so a straight stroke of length L covers about L*w + pi*w^2/4.
+    """
+    if not isinstance(canvas, Canvas):
+        raise InvalidInput(f"canvas must be a Canvas, got {type(canvas).__name__}")
+    lines = _polylines(polylines, "polylines")
+    width_px = max(1.0, _positive("pen_width", pen_width) * canvas.px_per_m)
+    img = np.zeros(canvas.shape, dtype=bool)
+    if lines:
+        p0, p1 = _segments([canvas.to_pixels(p) for p in lines])
+        _paint_capsules(img, p0, p1, width_px / 2.0)
+    return img
+
+
+def iou(a: np.ndarray, b: np.ndarray) -> float:
+    """Intersection over union |a & b| / |a | b| of two ink images of the same shape (H, W).
+
+    Non-boolean images count non-zero pixels as ink. Raises :class:`InvalidInput` when
+    the shapes differ or when both images are empty (the ratio is undefined).
+    """
+    x, y = np.asarray(a), np.asarray(b)
+    if x.ndim != 2:
+        raise InvalidInput(f"image a must be 2-D (H, W), got shape {x.shape}")
+    if y.shape != x.shape:
+        raise InvalidInput(f"images must have the same shape, got a {x.shape} and b {y.shape}")
+    x, y = x.astype(bool), y.astype(bool)
+    union = int(np.count_nonzero(x | y))
+    if union == 0:
+        raise InvalidInput("IoU is undefined: both images are empty")
+    return int(np.count_nonzero(x & y)) / union
+
+
+def iou_of_drawings(
+    ref_polylines: Polylines,
+    out_polylines: Polylines,
+    pen_width: float = DEFAULT_PEN_WIDTH,
+    px_per_m: float = DEFAULT_PX_PER_M,
+) -> float:
+    """IoU of two drawings rasterised with the same pen on one shared canvas.
+
+    Parameters
+    ----------
+    ref_polylines:
+        Reference drawing (e.g. the upper layer's), list of (n, 2) [m]; must not be empty.
+    out_polylines:
+        Drawing to score (e.g. the autonomous run's), list of (n, 2) [m].
+    pen_width:
+        Pen diameter [m].
+    px_per_m:
+        Raster resolution [px/m].
+
+    Returns
+    -------
+    IoU in [0, 1]; 0.0 when the output drawing is empty or too far away to touch the
+    reference. Raises :class:`InvalidInput` if the shared canvas would exceed
+    :data:`MAX_CANVAS_PIXELS` (e.g. an output scribbled over metres of board).
+    """
+    ref = _polylines(ref_polylines, "ref_polylines")
+    out = _polylines(out_polylines, "out_polylines")
+    width = _positive("pen_width", pen_width)
+    if not ref:
+        raise InvalidInput("ref_polylines is empty: the reference drawing has no ink")
+    if not out:
+        return 0.0
+    ref_pts, out_pts = np.concatenate(ref), np.concatenate(out)
+    gap = np.maximum(
+        ref_pts.min(axis=0) - out_pts.max(axis=0), out_pts.min(axis=0) - ref_pts.max(axis=0)
+    )
+    if np.any(gap > width):  # inks cannot touch: skip the (possibly huge) raster
+        return 0.0
+    canvas = Canvas.around(ref, out, margin=width, px_per_m=px_per_m)
+    return iou(rasterize(ref, canvas, width), rasterize(out, canvas, width))
+
+
+# ----------------------------------------------------------------------------- distances
+
+
+def _decimate(p: np.ndarray, tol: float) -> np.ndarray:
+    """Drop vertices closer than ``tol`` to the previous kept one (the last one is always kept)."""
+    if len(p) <= 2:
+        return p
+    keep = [0]
+    last = p[0]
+    for i in range(1, len(p) - 1):
+        if math.hypot(p[i, 0] - last[0], p[i, 1] - last[1]) >= tol:
+            keep.append(i)
+            last = p[i]
+    keep.append(len(p) - 1)
+    return p[keep]
+
+
+def _directed_mean_distance(a: list[np.ndarray], b: list[np.ndarray], res: float) -> float:
+    """Mean distance [m] from points sampled every <= ``res`` [m] along drawing a to drawing b."""
+    pts = np.concatenate([resample_polyline(p, res) for p in a])
+    p0, p1 = _segments([_decimate(p, 0.25 * res) for p in b])
+    d = p1 - p0
+    dd = np.einsum("ij,ij->i", d, d)
+    inv = np.where(dd > 0, 1.0 / np.where(dd > 0, dd, 1.0), 0.0)
+    best = np.empty(len(pts))
+    chunk = max(1, (1 << 16) // max(1, len(p0)))
+    for k in range(0, len(pts), chunk):
+        q = pts[k : k + chunk]
+        wx = q[:, 0, None] - p0[None, :, 0]
+        wy = q[:, 1, None] - p0[None, :, 1]
+        t = np.clip((wx * d[None, :, 0] + wy * d[None, :, 1]) * inv[None, :], 0.0, 1.0)
+        ex, ey = wx - t * d[None, :, 0], wy - t * d[None, :, 1]
+        best[k : k + chunk] = np.min(ex * ex + ey * ey, axis=1)
+    return float(np.mean(np.sqrt(best)))
+
+
+def mean_symmetric_distance(
+    ref_polylines: Polylines, out_polylines: Polylines, px_per_m: float = DEFAULT_PX_PER_M
+) -> float:
+    """Symmetric mean distance between two pen paths [m].
+
+    ``0.5 * (mean_{p in ref} dist(p, out) + mean_{q in out} dist(q, ref))``, where the
+    means run over points taken uniformly by arc length along each path (one point for
+    a dot) and ``dist`` is the exact distance to the other drawing's polylines. The pen
+    width does not enter: this compares pen-tip paths (centre lines).
+
+    Parameters
+    ----------
+    ref_polylines, out_polylines:
+        Drawings, lists of (n, 2) board positions [m]; ``ref_polylines`` must not be empty.
+    px_per_m:
+        Resolution [1/m]: paths are sampled every ``1 / px_per_m`` and vertices of the
+        other path closer than ``0.25 / px_per_m`` are merged, so the result is accurate
+        to about a quarter of a pixel.
+
+    Returns
+    -------
+    Distance [m]; ``inf`` when the output drawing is empty.
+    """
+    ref = _polylines(ref_polylines, "ref_polylines")
+    out = _polylines(out_polylines, "out_polylines")
+    res = 1.0 / _positive("px_per_m", px_per_m)
+    if not ref:
+        raise InvalidInput("ref_polylines is empty: the reference drawing has no ink")
+    if not out:
+        return math.inf
+    return 0.5 * (_directed_mean_distance(ref, out, res) + _directed_mean_distance(out, ref, res))
+
+
+# ----------------------------------------------------------------------------- joint angles
+
+
+def angular_error_mse(theta_upper: np.ndarray, theta_res: np.ndarray) -> float:
+    """Mean squared joint-angle error [rad^2], averaged over time and joints.
+
+    ``mean_{k, j} (theta_upper[k, j] - theta_res[k, j])^2`` for arrays of shape (T, n)
+    [rad] (n = 6 joints in the paper's tables). This is the quantity the paper reports
+    under the heading "MSE"; see :func:`angular_error_signed_sum` for its equation taken
+    literally.
+    """
+    a, b = _angles_pair(theta_upper, theta_res)
+    return float(np.mean((a - b) ** 2))
+
+
+def angular_error_signed_sum(theta_upper: np.ndarray, theta_res: np.ndarray) -> np.ndarray:
+    """Per-joint signed sum of the angle error [rad], shape (n,).
+
+    ``sum_k (theta_upper[k] - theta_res[k])`` for arrays of shape (T, n) [rad]: the
+    paper's angular-error equation read literally (no square, no mean). The section
+    is headed MSE and the reported numbers are MSE, so use :func:`angular_error_mse`
+    to compare with the paper; this signed sum only shows a systematic bias.
+    """
+    a, b = _angles_pair(theta_upper, theta_res)
+    return np.sum(a - b, axis=0)
+
+
+# ----------------------------------------------------------------------------- images
+
+
+def save_comparison_png(
+    path: str | os.PathLike,
+    ref_polylines: Polylines,
+    out_polylines: Polylines,
+    pen_width: float = DEFAULT_PEN_WIDTH,
+    px_per_m: float = DEFAULT_PX_PER_M,
+    overwrite: bool = False,
+    title: str | None = None,
+) -> Path:
+    """Write a paper-style overlay: reference in light red, output in black, on white.
+
+    Parameters
+    ----------
+    path:
+        Output file, must end in ``.png``; written atomically.
+    ref_polylines, out_polylines:
+        Drawings, lists of (n, 2) board positions [m] (either may be empty, not both).
+    pen_width:
+        Pen diameter [m].
+    px_per_m:
+        Image resolution [px/m].
+    overwrite:
+        Replace an existing file; otherwise :class:`~efb_pin.errors.FileExistsRefused`.
+    title:
+        Optional caption drawn in a strip above the drawing (ASCII; other characters
+        are shown as '?').
+
+    Returns
+    -------
+    The path written.
+    """
+    import cv2
+
+    p = Path(path)
+    if p.suffix.lower() != ".png":
+        raise InvalidInput(f"path must end in .png, got {str(p)!r}")
+    check_writable(p, overwrite)
+    ref = _polylines(ref_polylines, "ref_polylines")
+    out = _polylines(out_polylines, "out_polylines")
+    width = _positive("pen_width", pen_width)
+    canvas = Canvas.around(ref, out, margin=max(2.0 * width, 0.005), px_per_m=px_per_m)
+    img = np.full(canvas.shape + (3,), 255, dtype=np.uint8)
+    img[rasterize(ref, canvas, width)] = REFERENCE_BGR
+    img[rasterize(out, canvas, width)] = OUTPUT_BGR
+    if title:
+        text = "".join(c if 32 <= ord(c) < 127 else "?" for c in str(title))
+        scale, thick = 0.5, 1
+        (tw, th), base = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, scale, thick)
+        strip = np.full((th + base + 12, img.shape[1], 3), 255, dtype=np.uint8)
+        cv2.putText(
+            strip, text, (6, th + 6), cv2.FONT_HERSHEY_SIMPLEX, scale, (0, 0, 0), thick, cv2.LINE_AA
+        )
+        img = np.vstack((strip, img))
+    ok, buf = cv2.imencode(".png", img)
+    if not ok:
+        raise InvalidInput(f"OpenCV could not encode a {img.shape} image as PNG")
+    return write_bytes_atomic(p, buf.tobytes(), overwrite=overwrite)

@@ -1,0 +1,50 @@
+"""Learning the lower layer: the data recipe, the networks, training and the run-time wrapper."""
+
+from .data import (
+    STATE_DIM,
+    STATE_NAMES,
+    UPPER_CONTENTS,
+    USED_JOINTS,
+    Normalizer,
+    Recipe,
+    SequenceDataset,
+    arm_state,
+    build_dataset,
+    coarse_pairs,
+    data_hash,
+    fit_normalizer,
+    lowpass,
+    split_demonstrations,
+    upper_dim,
+)
+from .lower_layer import LowerLayer
+from .models import MODEL_KINDS, LSTMLowerLayer, MLPLowerLayer, make_model, parameter_count
+from .train import TrainResult, load_lower_layer, save_checkpoint, train_lower_layer
+
+__all__ = [
+    "STATE_DIM",
+    "STATE_NAMES",
+    "UPPER_CONTENTS",
+    "USED_JOINTS",
+    "MODEL_KINDS",
+    "Normalizer",
+    "Recipe",
+    "SequenceDataset",
+    "arm_state",
+    "build_dataset",
+    "coarse_pairs",
+    "data_hash",
+    "fit_normalizer",
+    "lowpass",
+    "split_demonstrations",
+    "upper_dim",
+    "LowerLayer",
+    "LSTMLowerLayer",
+    "MLPLowerLayer",
+    "make_model",
+    "parameter_count",
+    "TrainResult",
+    "load_lower_layer",
+    "save_checkpoint",
+    "train_lower_layer",
+]

@@ -1,0 +1,485 @@
+"""The paper's training-data recipe for the lower layer.
+
+From each demonstration (2 ms samples) the follower state ``f = [θ, θ̇, τ]`` and the
+leader state ``l = [θ, θ̇, τ]`` of the six used joints are taken (18 channels each,
+order: θ of J1 J2 J4 J5 J6 J7, then θ̇, then τ; J3 is locked). ``τ`` is the
+reaction-force-observer torque (``ArmRecord.tau``).
+
+Recipe (:class:`Recipe`, the paper's values as defaults):
+
+1. Teacher data only (the targets) are low-passed at 20 rad/s on the 2 ms signals
+   (:func:`lowpass`); the network's inputs stay raw.
+2. Down-sampling ×10 with shifted starts: for offset ``o`` in ``0..stride-1`` the coarse
+   sequence is ``x_j = fine[o + stride·j]`` (20 ms steps), ``stride`` sequences per demo.
+3. Pairs at coarse step ``j``: input ``[f_j, upper_j]`` with ``f_j`` the raw follower state
+   and ``upper_j`` the chosen channels (:data:`UPPER_CONTENTS`) of the raw follower state at
+   ``j+1`` (``stride`` fine steps ahead, what the upper layer supplies at run time);
+   target ``[f_{j+1}, l_{j+1}]`` from the low-passed data. The last coarse step has no
+   target and is dropped. Nothing later than the raw state at ``j+1`` enters an input.
+4. Sequences are padded to one length by repeating their last row (inputs and targets);
+   a mask marks the real steps. Like the paper, training uses the padded steps too (the
+   loss is not masked); the mask is kept for anyone who wants a masked metric.
+5. z-score normalisation with statistics from the training demonstrations only
+   (:class:`Normalizer`); Gaussian noise of variance ``noise_var`` is added to the
+   normalised inputs during training (:func:`add_input_noise`).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+from dataclasses import asdict, dataclass
+from typing import Sequence
+
+import numpy as np
+import torch
+
+from ..errors import InvalidInput, check_choice
+from ..recording import ArmRecord, Demonstration
+
+__all__ = [
+    "USED_JOINTS",
+    "STATE_DIM",
+    "STATE_NAMES",
+    "UPPER_CONTENTS",
+    "FILTER_MODES",
+    "STD_FLOOR",
+    "Recipe",
+    "Normalizer",
+    "SequenceDataset",
+    "arm_state",
+    "lowpass",
+    "coarse_pairs",
+    "pad_last",
+    "fit_normalizer",
+    "make_sequence_dataset",
+    "build_dataset",
+    "add_input_noise",
+    "split_demonstrations",
+    "data_hash",
+    "upper_dim",
+]
+
+USED_JOINTS: tuple[int, ...] = (0, 1, 3, 4, 5, 6)
+"""Column indices (J1 J2 J4 J5 J6 J7) of the joints the model sees; J3 (index 2) is locked."""
+
+STATE_DIM = 3 * len(USED_JOINTS)
+"""Channels of one arm's state [θ, θ̇, τ]: 18."""
+
+STATE_NAMES: tuple[str, ...] = tuple(
+    f"{q}_J{j + 1}" for q in ("theta", "dtheta", "tau") for j in USED_JOINTS
+)
+"""Names of the 18 state channels, in order."""
+
+_N = len(USED_JOINTS)
+UPPER_CONTENTS: dict[str, tuple[int, ...]] = {
+    "theta": tuple(range(0, _N)),
+    "theta,dtheta": tuple(range(0, 2 * _N)),
+    "theta,dtheta,tau": tuple(range(0, 3 * _N)),
+}
+"""Upper-layer content name → indices of the follower-state channels it carries (6, 12, 18)."""
+
+FILTER_MODES = ("zero_phase", "causal")
+
+STD_FLOOR = 1e-6
+"""A channel whose training std is below this is treated as constant: its std is set to 1."""
+
+
+def upper_dim(upper: str) -> int:
+    """Number of channels of the upper-layer content ``upper`` (6, 12 or 18)."""
+    check_choice("upper", upper, UPPER_CONTENTS)
+    return len(UPPER_CONTENTS[upper])
+
+
+@dataclass(frozen=True)
+class Recipe:
+    """Data and optimisation settings; defaults are the paper's.
+
+    Attributes:
+        dt: fine sampling period of the demonstrations [s].
+        stride: down-sampling factor (coarse step = ``stride * dt`` = 20 ms); also how
+            far ahead (in fine steps) the upper-layer input looks.
+        cutoff: low-pass cut-off applied to the teacher data [rad/s].
+        noise_var: variance of the Gaussian noise added to the normalised inputs.
+        lr: Adam learning rate.
+        batch_size: sequences per optimisation step.
+        epochs: passes over the training sequences.
+        filter_mode: ``"zero_phase"`` (forward then backward, no lag) or ``"causal"``.
+    """
+
+    dt: float = 0.002
+    stride: int = 10
+    cutoff: float = 20.0
+    noise_var: float = 0.01
+    lr: float = 1e-4
+    batch_size: int = 16
+    epochs: int = 1000
+    filter_mode: str = "zero_phase"
+
+    def __post_init__(self) -> None:
+        for name in ("dt", "cutoff", "lr"):
+            v = getattr(self, name)
+            if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v) or v <= 0:
+                raise InvalidInput(f"Recipe.{name}={v!r} must be a positive finite number")
+        for name in ("stride", "batch_size", "epochs"):
+            v = getattr(self, name)
+            if not isinstance(v, (int, np.integer)) or isinstance(v, bool) or v < 1:
+                raise InvalidInput(f"Recipe.{name}={v!r} must be an int >= 1")
+        if not isinstance(self.noise_var, (int, float)) or not math.isfinite(self.noise_var) or self.noise_var < 0:
+            raise InvalidInput(f"Recipe.noise_var={self.noise_var!r} must be a finite number >= 0")
+        check_choice("Recipe.filter_mode", self.filter_mode, FILTER_MODES)
+        nyquist = math.pi / self.dt
+        if self.cutoff >= nyquist:
+            raise InvalidInput(
+                f"Recipe.cutoff={self.cutoff} rad/s must be below the Nyquist frequency pi/dt={nyquist:.1f} rad/s"
+            )
+
+    def to_dict(self) -> dict:
+        """JSON-safe dict of the fields."""
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "Recipe":
+        """Inverse of :meth:`to_dict`; unknown keys raise :class:`InvalidInput`."""
+        known = {f for f in cls.__dataclass_fields__}
+        extra = sorted(set(d) - known)
+        if extra:
+            raise InvalidInput(f"unknown Recipe keys {extra}; valid keys: {sorted(known)}")
+        return cls(**d)
+
+
+def arm_state(arm: ArmRecord) -> np.ndarray:
+    """The 18-channel state [θ, θ̇, τ] of the used joints, (T, 18), [rad, rad/s, N·m]."""
+    cols = list(USED_JOINTS)
+    return np.concatenate([arm.theta[:, cols], arm.omega[:, cols], arm.tau[:, cols]], axis=1)
+
+
+def lowpass(x: np.ndarray, cutoff: float, dt: float, zero_phase: bool) -> np.ndarray:
+    """First-order low-pass ``cutoff/(s + cutoff)`` along axis 0 of ``x`` (T,) or (T, C).
+
+    Discretisation: bilinear (Tustin) transform pre-warped at ``cutoff``, so the discrete
+    filter's gain at exactly ``cutoff`` rad/s is 1/√2 (−3 dB) and its DC gain is 1::
+
+        K = tan(cutoff·dt/2),  y[n] = a·y[n-1] + b·(x[n] + x[n-1]),
+        b = K/(1+K),           a = (1-K)/(1+K)
+
+    The filter starts in steady state at the first sample (``y[-1] = x[-1] = x[0]``), so a
+    constant signal passes unchanged. With ``zero_phase`` it is run forward and then
+    backward (starting in steady state at the last sample): no lag, gain squared (1/2 at
+    the cut-off). Only for teacher data: the backward pass uses future samples.
+    Returns a new float64 array of the same shape.
+    """
+    arr = np.array(x, dtype=np.float64, copy=True)
+    if arr.ndim not in (1, 2) or arr.shape[0] < 1:
+        raise InvalidInput(f"lowpass expects x of shape (T,) or (T, C) with T >= 1, got {arr.shape}")
+    if not (cutoff > 0 and dt > 0) or cutoff * dt >= math.pi:
+        raise InvalidInput(f"lowpass needs 0 < cutoff < pi/dt, got cutoff={cutoff}, dt={dt}")
+    k = math.tan(cutoff * dt / 2.0)
+    b = k / (1.0 + k)
+    a = (1.0 - k) / (1.0 + k)
+    y = _first_order(arr, a, b)
+    if zero_phase:
+        y = _first_order(y[::-1], a, b)[::-1].copy()
+    return y
+
+
+def _first_order(x: np.ndarray, a: float, b: float) -> np.ndarray:
+    u = np.empty_like(x)
+    u[0] = 2.0 * b * x[0]
+    u[1:] = b * (x[1:] + x[:-1])
+    y = np.empty_like(x)
+    prev = x[0]
+    # y[-1] = x[0]: steady state for a constant x[0]; y[0] = a x0 + 2b x0 = x0.
+    for n in range(x.shape[0]):
+        prev = a * prev + u[n]
+        y[n] = prev
+    return y
+
+
+def _check_demos(demos: Sequence[Demonstration], what: str, recipe: Recipe) -> list[Demonstration]:
+    demos = list(demos)
+    if not demos:
+        raise InvalidInput(f"{what} is empty; at least one Demonstration is needed")
+    for i, d in enumerate(demos):
+        if not isinstance(d, Demonstration):
+            raise InvalidInput(f"{what}[{i}] is a {type(d).__name__}, expected a Demonstration")
+        if not math.isclose(d.dt, recipe.dt, rel_tol=1e-9):
+            raise InvalidInput(f"{what}[{i}].dt={d.dt} s does not match Recipe.dt={recipe.dt} s")
+        if len(d) < 2 * recipe.stride:
+            raise InvalidInput(
+                f"{what}[{i}] has T={len(d)} samples; at least 2*stride={2 * recipe.stride} are needed"
+            )
+    return demos
+
+
+def coarse_pairs(
+    demo: Demonstration, upper: str = "theta,dtheta,tau", recipe: Recipe = Recipe()
+) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The (input, target) sequences of one demonstration in PHYSICAL units, one per offset.
+
+    Element ``o`` (offset ``o`` in ``0..stride-1``) is ``(inputs, targets)``:
+
+    * ``inputs`` (L_o, 18 + n_upper): row ``j`` is ``[f(o + s·j), f(o + s·(j+1))[upper]]``
+      from the raw follower state (``s`` = stride);
+    * ``targets`` (L_o, 36): row ``j`` is ``[f̃, l̃](o + s·(j+1))``, the low-passed follower
+      and leader states.
+
+    ``L_o = len(range(o, T, s)) - 1``. The demo needs T >= 2·stride samples.
+    """
+    check_choice("upper", upper, UPPER_CONTENTS)
+    (demo,) = _check_demos([demo], "demo", recipe)
+    ch = list(UPPER_CONTENTS[upper])
+    f_raw = arm_state(demo.follower)
+    l_raw = arm_state(demo.leader)
+    teacher = np.concatenate([f_raw, l_raw], axis=1)
+    teacher = lowpass(teacher, recipe.cutoff, recipe.dt, zero_phase=recipe.filter_mode == "zero_phase")
+    out = []
+    s = recipe.stride
+    for o in range(s):
+        idx = np.arange(o, len(demo), s)
+        cur, nxt = idx[:-1], idx[1:]
+        inputs = np.concatenate([f_raw[cur], f_raw[nxt][:, ch]], axis=1)
+        out.append((inputs, teacher[nxt]))
+    return out
+
+
+def pad_last(seqs: Sequence[np.ndarray], length: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Pad sequences (L_i, D) to one length by repeating each one's last row.
+
+    Returns ``(padded (N, L, D), mask (N, L) bool)`` with ``L = length or max L_i`` and
+    ``mask[i, t]`` True for the real steps ``t < L_i``.
+    """
+    if not seqs:
+        raise InvalidInput("pad_last needs at least one sequence")
+    lengths = [len(s) for s in seqs]
+    if min(lengths) < 1:
+        raise InvalidInput(f"pad_last cannot pad an empty sequence (lengths {lengths})")
+    d = seqs[0].shape[1:]
+    if any(s.shape[1:] != d for s in seqs):
+        raise InvalidInput(f"pad_last: sequences have different row shapes {sorted({s.shape[1:] for s in seqs})}")
+    L = max(lengths) if length is None else int(length)
+    if L < max(lengths):
+        raise InvalidInput(f"pad_last: length={length} is shorter than the longest sequence ({max(lengths)})")
+    out = np.empty((len(seqs), L) + d, dtype=np.result_type(*seqs))
+    mask = np.zeros((len(seqs), L), dtype=bool)
+    for i, s in enumerate(seqs):
+        n = len(s)
+        out[i, :n] = s
+        out[i, n:] = s[-1]
+        mask[i, :n] = True
+    return out, mask
+
+
+@dataclass(frozen=True, eq=False)
+class Normalizer:
+    """Per-channel z-score ``z = (x - mean) / std`` for follower and leader states.
+
+    One (mean, std) set for the 18 follower channels, used for the current state, the
+    upper-layer input (its channel subset) and the predicted follower state alike; a
+    separate set for the 18 leader channels. Statistics come from the training data only.
+
+    Attributes:
+        f_mean, f_std: follower channel means / stds, (18,), physical units.
+        l_mean, l_std: leader channel means / stds, (18,), physical units.
+    """
+
+    f_mean: np.ndarray
+    f_std: np.ndarray
+    l_mean: np.ndarray
+    l_std: np.ndarray
+
+    def __post_init__(self) -> None:
+        for name in ("f_mean", "f_std", "l_mean", "l_std"):
+            arr = np.array(getattr(self, name), dtype=np.float64, copy=True)
+            if arr.shape != (STATE_DIM,) or not np.all(np.isfinite(arr)):
+                raise InvalidInput(f"Normalizer.{name} must be {STATE_DIM} finite numbers, got shape {arr.shape}")
+            if name.endswith("std") and np.any(arr <= 0):
+                raise InvalidInput(f"Normalizer.{name} must be positive, got {arr.tolist()}")
+            arr.setflags(write=False)
+            object.__setattr__(self, name, arr)
+
+    def _f(self, channels: Sequence[int] | None) -> tuple[np.ndarray, np.ndarray]:
+        if channels is None:
+            return self.f_mean, self.f_std
+        ch = list(channels)
+        return self.f_mean[ch], self.f_std[ch]
+
+    def normalize_f(self, x: np.ndarray, channels: Sequence[int] | None = None) -> np.ndarray:
+        """Follower values (..., 18), or (..., len(channels)) of those channels, to z-scores."""
+        m, s = self._f(channels)
+        return (np.asarray(x, dtype=np.float64) - m) / s
+
+    def denormalize_f(self, z: np.ndarray, channels: Sequence[int] | None = None) -> np.ndarray:
+        """Inverse of :meth:`normalize_f`."""
+        m, s = self._f(channels)
+        return np.asarray(z, dtype=np.float64) * s + m
+
+    def normalize_l(self, x: np.ndarray) -> np.ndarray:
+        """Leader values (..., 18) to z-scores."""
+        return (np.asarray(x, dtype=np.float64) - self.l_mean) / self.l_std
+
+    def denormalize_l(self, z: np.ndarray) -> np.ndarray:
+        """Inverse of :meth:`normalize_l`."""
+        return np.asarray(z, dtype=np.float64) * self.l_std + self.l_mean
+
+    def to_dict(self) -> dict:
+        """JSON-safe dict of lists."""
+        return {k: getattr(self, k).tolist() for k in ("f_mean", "f_std", "l_mean", "l_std")}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "Normalizer":
+        """Inverse of :meth:`to_dict`."""
+        keys = ("f_mean", "f_std", "l_mean", "l_std")
+        missing = [k for k in keys if k not in d]
+        if missing:
+            raise InvalidInput(f"Normalizer dict lacks {missing}; needs {list(keys)}")
+        return cls(**{k: d[k] for k in keys})
+
+
+def fit_normalizer(train_demos: Sequence[Demonstration]) -> Normalizer:
+    """Per-channel mean and std (population, ddof=0) over every 2 ms sample of the raw
+    follower / leader states of ``train_demos``; a std below :data:`STD_FLOOR` becomes 1."""
+    demos = list(train_demos)
+    if not demos:
+        raise InvalidInput("fit_normalizer needs at least one training Demonstration")
+    f = np.concatenate([arm_state(d.follower) for d in demos], axis=0)
+    l = np.concatenate([arm_state(d.leader) for d in demos], axis=0)
+
+    def stats(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        m = x.mean(axis=0)
+        s = x.std(axis=0)
+        return m, np.where(s < STD_FLOOR, 1.0, s)
+
+    fm, fs = stats(f)
+    lm, ls = stats(l)
+    return Normalizer(f_mean=fm, f_std=fs, l_mean=lm, l_std=ls)
+
+
+@dataclass(frozen=True, eq=False)
+class SequenceDataset:
+    """Padded, normalised training sequences (float32 tensors, no noise added).
+
+    Attributes:
+        inputs: (N, L, 18 + n_upper) ``[z(f_j), z(f_{j+1})[upper]]``.
+        targets: (N, L, 36) ``[z(f̃_{j+1}), z_l(l̃_{j+1})]``.
+        mask: (N, L) bool, True on real (unpadded) steps.
+        lengths: (N,) int64 real lengths.
+        source: (N, 2) int64 ``(demo index, offset)`` of each sequence.
+        upper: the upper-layer content name.
+    """
+
+    inputs: torch.Tensor
+    targets: torch.Tensor
+    mask: torch.Tensor
+    lengths: torch.Tensor
+    source: torch.Tensor
+    upper: str
+
+    def __len__(self) -> int:
+        return int(self.inputs.shape[0])
+
+    @property
+    def d_in(self) -> int:
+        return int(self.inputs.shape[-1])
+
+    @property
+    def d_out(self) -> int:
+        return int(self.targets.shape[-1])
+
+    @property
+    def seq_len(self) -> int:
+        return int(self.inputs.shape[1])
+
+
+def make_sequence_dataset(
+    demos: Sequence[Demonstration],
+    normalizer: Normalizer,
+    upper: str = "theta,dtheta,tau",
+    recipe: Recipe = Recipe(),
+) -> SequenceDataset:
+    """Pairs of every demo and offset (:func:`coarse_pairs`), normalised and padded."""
+    check_choice("upper", upper, UPPER_CONTENTS)
+    demos = _check_demos(demos, "demos", recipe)
+    ch = list(UPPER_CONTENTS[upper])
+    ins, outs, src = [], [], []
+    for i, demo in enumerate(demos):
+        for o, (x, y) in enumerate(coarse_pairs(demo, upper, recipe)):
+            zx = np.concatenate([normalizer.normalize_f(x[:, :STATE_DIM]), normalizer.normalize_f(x[:, STATE_DIM:], ch)], axis=1)
+            zy = np.concatenate([normalizer.normalize_f(y[:, :STATE_DIM]), normalizer.normalize_l(y[:, STATE_DIM:])], axis=1)
+            ins.append(zx)
+            outs.append(zy)
+            src.append((i, o))
+    lengths = [len(x) for x in ins]
+    px, mask = pad_last(ins)
+    py, _ = pad_last(outs)
+    return SequenceDataset(
+        inputs=torch.from_numpy(px.astype(np.float32)),
+        targets=torch.from_numpy(py.astype(np.float32)),
+        mask=torch.from_numpy(mask),
+        lengths=torch.tensor(lengths, dtype=torch.int64),
+        source=torch.tensor(src, dtype=torch.int64),
+        upper=upper,
+    )
+
+
+def build_dataset(
+    train_demos: Sequence[Demonstration],
+    val_demos: Sequence[Demonstration],
+    upper: str = "theta,dtheta,tau",
+    recipe: Recipe = Recipe(),
+) -> tuple[SequenceDataset, SequenceDataset, Normalizer]:
+    """Training and validation datasets plus the normalizer fitted on ``train_demos`` only.
+
+    Each set is padded to its own longest sequence. Raises :class:`InvalidInput` for an
+    unknown ``upper``, an empty set, a demo too short or with a ``dt`` other than the recipe's.
+    """
+    check_choice("upper", upper, UPPER_CONTENTS)
+    train_demos = _check_demos(train_demos, "train_demos", recipe)
+    val_demos = _check_demos(val_demos, "val_demos", recipe)
+    norm = fit_normalizer(train_demos)
+    return (
+        make_sequence_dataset(train_demos, norm, upper, recipe),
+        make_sequence_dataset(val_demos, norm, upper, recipe),
+        norm,
+    )
+
+
+def add_input_noise(inputs: torch.Tensor, noise_var: float, generator: torch.Generator) -> torch.Tensor:
+    """``inputs`` plus fresh Gaussian noise of variance ``noise_var`` (normalised units)."""
+    if noise_var == 0:
+        return inputs
+    noise = torch.randn(inputs.shape, generator=generator, dtype=inputs.dtype)
+    return inputs + noise * math.sqrt(noise_var)
+
+
+def split_demonstrations(
+    demos: Sequence[Demonstration], n_train: int = 5, n_val: int = 2
+) -> tuple[list[Demonstration], list[Demonstration]]:
+    """The first ``n_train`` demos for training, the next ``n_val`` for validation.
+
+    Further demos are left out. Raises :class:`InvalidInput` if fewer than
+    ``n_train + n_val`` are given.
+    """
+    demos = list(demos)
+    if n_train < 1 or n_val < 1:
+        raise InvalidInput(f"n_train={n_train} and n_val={n_val} must both be >= 1")
+    if len(demos) < n_train + n_val:
+        raise InvalidInput(
+            f"got {len(demos)} demonstrations; n_train={n_train} + n_val={n_val} = {n_train + n_val} are needed"
+        )
+    return demos[:n_train], demos[n_train : n_train + n_val]
+
+
+def data_hash(demos: Sequence[Demonstration]) -> str:
+    """SHA-256 (hex) over each demo's character, seed, dt and every array (name, dtype,
+    shape, bytes), in order. ``meta`` is not included."""
+    h = hashlib.sha256()
+    for d in demos:
+        h.update(f"demo|{d.character}|{d.seed}|{d.dt!r}|".encode())
+        arrays = {f"{arm}/{n}": getattr(getattr(d, arm), n) for arm in ("leader", "follower") for n in ("theta", "omega", "tau", "tau_ref")}
+        arrays.update(board_force=d.board_force, pen_tip=d.pen_tip, pen_xy=d.pen_xy, ink=d.ink)
+        for name, arr in arrays.items():
+            a = np.ascontiguousarray(arr)
+            h.update(f"{name}|{a.dtype.str}|{a.shape}|".encode())
+            h.update(a.tobytes())
+    return h.hexdigest()

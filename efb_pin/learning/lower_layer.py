@@ -1,0 +1,140 @@
+"""The run-time lower layer: a trained network plus its normalizer, in physical units.
+
+Error feedback and units. The run time feeds the network
+
+    f_upper = f_upper(k+10) + (f_upper(k+1) − f̂(k+1))
+
+With the per-channel z-score ``z(x) = (x − μ)/σ`` this sum is an affine combination
+(weights 1, 1, −1, summing to 1), so it commutes with ``z`` exactly::
+
+    z(a + b − c) = (a + b − c − μ)/σ = z(a) + z(b) − z(c)
+
+(equal up to float rounding). What does NOT commute is treating the error alone as a
+state: ``z(b − c) = (b − c − μ)/σ = z(b) − z(c) − μ/σ``, off by the mean term ``μ/σ``;
+an error (a difference) must be scaled by ``1/σ`` only. To keep this out of the way,
+efb_pin forms the sum in PHYSICAL units and passes it to :meth:`LowerLayer.step`, which
+normalises it like any upper-layer state.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Optional, Sequence
+
+import numpy as np
+import torch
+from torch import nn
+
+from ..errors import InvalidInput, check_choice
+from .data import STATE_DIM, UPPER_CONTENTS, Normalizer
+
+__all__ = ["LowerLayer"]
+
+
+def _vector(x: Any, name: str, n: int) -> np.ndarray:
+    arr = np.asarray(x, dtype=np.float64)
+    if arr.shape != (n,):
+        raise InvalidInput(f"{name} must have shape ({n},), got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise InvalidInput(f"{name} contains non-finite values: {arr.tolist()}")
+    return arr
+
+
+class LowerLayer:
+    """A lower-layer network with its normalizer, stepped in physical units.
+
+    Args:
+        model: an :class:`~efb_pin.learning.models.MLPLowerLayer` or ``LSTMLowerLayer``
+            with ``d_in = 18 + n_upper`` and ``d_out = 36``.
+        normalizer: the training set's :class:`~efb_pin.learning.data.Normalizer`.
+        upper: upper-layer content name, a key of ``UPPER_CONTENTS``.
+        config: the checkpoint sidecar / training config (kept for reference).
+
+    States are ordered ``[θ (6), θ̇ (6), τ (6)]`` for the used joints J1 J2 J4 J5 J6 J7,
+    in [rad, rad/s, N·m]. ``f_upper`` carries the first ``n_upper`` of these channels.
+    """
+
+    def __init__(self, model: nn.Module, normalizer: Normalizer, upper: str, config: Optional[dict] = None):
+        check_choice("upper", upper, UPPER_CONTENTS)
+        self.upper = upper
+        self.upper_channels: tuple[int, ...] = UPPER_CONTENTS[upper]
+        self.n_upper = len(self.upper_channels)
+        d_in = getattr(model, "d_in", None)
+        if d_in != STATE_DIM + self.n_upper or getattr(model, "d_out", None) != 2 * STATE_DIM:
+            raise InvalidInput(
+                f"model has d_in={d_in}, d_out={getattr(model, 'd_out', None)}; upper={upper!r} needs "
+                f"d_in={STATE_DIM + self.n_upper}, d_out={2 * STATE_DIM}"
+            )
+        self.model = model.eval()
+        self.normalizer = normalizer
+        self.config = dict(config or {})
+        self._state: Any = None
+
+    @property
+    def kind(self) -> str:
+        """``"mlp"`` or ``"lstm"``."""
+        return self.model.kind
+
+    def reset(self) -> None:
+        """Forget the recurrent state (start of a new run); a no-op for the MLP."""
+        self._state = None
+
+    def normalize_f(self, f: np.ndarray, channels: Sequence[int] | None = None) -> np.ndarray:
+        """Follower values (..., 18) (or (..., len(channels))) [physical] to z-scores."""
+        return self.normalizer.normalize_f(f, channels)
+
+    def denormalize_f(self, z: np.ndarray, channels: Sequence[int] | None = None) -> np.ndarray:
+        """Inverse of :meth:`normalize_f`."""
+        return self.normalizer.denormalize_f(z, channels)
+
+    def _inputs(self, f: np.ndarray, f_upper: np.ndarray) -> torch.Tensor:
+        z = np.concatenate(
+            [self.normalizer.normalize_f(f), self.normalizer.normalize_f(f_upper, self.upper_channels)], axis=-1
+        )
+        return torch.from_numpy(z.astype(np.float32))
+
+    def _outputs(self, y: torch.Tensor) -> tuple[np.ndarray, np.ndarray]:
+        y64 = y.detach().numpy().astype(np.float64)
+        return (
+            self.normalizer.denormalize_f(y64[..., :STATE_DIM]),
+            self.normalizer.denormalize_l(y64[..., STATE_DIM:]),
+        )
+
+    def step(self, f_k: np.ndarray, f_upper: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """One network call (one 20 ms coarse step).
+
+        Args:
+            f_k: current follower state (18,) [rad, rad/s, N·m].
+            f_upper: upper-layer input (n_upper,), physical units; with error feedback
+                the caller passes ``f_upper(k+10) + (f_upper(k+1) − f̂(k+1))``.
+
+        Returns:
+            ``(f_hat (18,), l_hat (18,))``: the predicted next follower state and the
+            leader state (the follower's command), physical units, float64. The LSTM
+            state is carried to the next call; :meth:`reset` clears it.
+        """
+        f = _vector(f_k, "f_k", STATE_DIM)
+        u = _vector(f_upper, "f_upper", self.n_upper)
+        x = self._inputs(f, u).reshape(1, 1, -1)
+        with torch.no_grad():
+            y, self._state = self.model(x, self._state)
+        return self._outputs(y.reshape(-1))
+
+    def predict(self, f: np.ndarray, f_upper: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Open-loop prediction of a whole sequence from a fresh state.
+
+        ``f`` (L, 18) and ``f_upper`` (L, n_upper) physical; returns ``(f_hat (L, 18),
+        l_hat (L, 18))``. Does not touch the state used by :meth:`step`.
+        """
+        f = np.asarray(f, dtype=np.float64)
+        u = np.asarray(f_upper, dtype=np.float64)
+        if f.ndim != 2 or f.shape[1] != STATE_DIM or u.shape != (f.shape[0], self.n_upper):
+            raise InvalidInput(
+                f"predict expects f (L, {STATE_DIM}) and f_upper (L, {self.n_upper}), got {f.shape} and {u.shape}"
+            )
+        x = self._inputs(f, u).unsqueeze(0)
+        with torch.no_grad():
+            y, _ = self.model(x, None)
+        return self._outputs(y[0])
+
+    def __repr__(self) -> str:
+        return f"LowerLayer(kind={self.kind!r}, upper={self.upper!r}, epoch={self.config.get('epoch')})"

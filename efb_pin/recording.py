@@ -1,0 +1,400 @@
+"""Demonstrations recorded under bilateral control, and their HDF5 store.
+
+A :class:`Demonstration` holds what one leader/follower run recorded every
+``dt`` = 2 ms: for each arm an :class:`ArmRecord` of all seven joints J1..J7
+(joint angle, pseudo-derivative velocity, reaction-force-observer torque and the
+commanded reference torque), plus the true wall force on the pen tip, the pen-tip
+position, the pen-tip position in board coordinates and where the pen left ink.
+
+File schema (``schema_version`` 1), one HDF5 file written once, never appended to::
+
+    /                       attrs: format = "efb_pin.demonstrations"
+                                   schema_version = 1
+                                   efb_pin_version = "<version that wrote the file>"
+                                   json_attrs = JSON list of the user attrs stored as JSON text
+                                   <user attrs>   (scalars as is, anything else as JSON text)
+    /demos/000              attrs: character (str), seed (int), dt (float, s),
+                                   meta (JSON text of a dict)
+        leader/theta        float64 (T, 7)  joint angles [rad]
+        leader/omega        float64 (T, 7)  joint velocities [rad/s]
+        leader/tau          float64 (T, 7)  reaction-force-observer torque [N·m]
+        leader/tau_ref      float64 (T, 7)  reference torque commanded [N·m]
+        follower/...        the same four datasets for the follower arm
+        board_force         float64 (T, 3)  true wall force on the pen tip, world frame [N]
+        pen_tip             float64 (T, 3)  follower pen-tip position, world frame [m]
+        pen_xy              float64 (T, 2)  follower pen tip in board coordinates [m]
+        ink                 bool    (T,)    the pen left ink at this sample
+    /demos/001              ...
+
+Groups are numbered from 000 in the order given to :func:`save_demonstrations`;
+datasets are gzip-compressed (level 4). Sample ``i`` is at time ``i * dt``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+from ._io import atomic_path
+from .errors import InvalidInput
+
+__all__ = [
+    "FORMAT",
+    "SCHEMA_VERSION",
+    "N_JOINTS",
+    "ArmRecord",
+    "Demonstration",
+    "save_demonstrations",
+    "load_demonstrations",
+    "load_attrs",
+]
+
+FORMAT = "efb_pin.demonstrations"
+SCHEMA_VERSION = 1
+N_JOINTS = 7
+_ARM_FIELDS = ("theta", "omega", "tau", "tau_ref")
+_RESERVED_ATTRS = ("format", "schema_version", "efb_pin_version", "json_attrs")
+
+
+def _package_version() -> str:
+    """The efb_pin version string, or ``"unknown"`` when it cannot be found."""
+    try:
+        from . import __version__  # type: ignore[attr-defined]
+
+        return str(__version__)
+    except Exception:  # noqa: BLE001 - any failure means "not known"
+        pass
+    try:
+        from importlib.metadata import version
+
+        return version("efb_pin")
+    except Exception:  # noqa: BLE001
+        return "unknown"
+
+
+def _json_default(obj: Any) -> Any:
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    raise TypeError(f"object of type {type(obj).__name__} is not JSON serialisable")
+
+
+def _to_json(value: Any, what: str) -> str:
+    try:
+        return json.dumps(value, default=_json_default, allow_nan=False, sort_keys=True)
+    except (TypeError, ValueError) as exc:
+        raise InvalidInput(f"{what} must be JSON-serialisable (finite numbers, str, list, dict): {exc}") from exc
+
+
+def _frozen_array(value: Any, name: str, shape: tuple, dtype: type = np.float64) -> np.ndarray:
+    """Copy ``value`` to a read-only array of ``dtype``; ``None`` in ``shape`` matches any length."""
+    try:
+        arr = np.array(value, dtype=dtype, copy=True)
+    except (TypeError, ValueError) as exc:
+        raise InvalidInput(f"{name} must be a numeric array of shape {_shape_text(shape)}: {exc}") from exc
+    if arr.ndim != len(shape) or any(s is not None and a != s for a, s in zip(arr.shape, shape)):
+        raise InvalidInput(f"{name} has shape {arr.shape}; expected {_shape_text(shape)}")
+    if dtype is not bool and not np.all(np.isfinite(arr)):
+        bad = np.argwhere(~np.isfinite(arr))[0].tolist()
+        raise InvalidInput(f"{name} contains a non-finite value at index {bad}")
+    arr.setflags(write=False)
+    return arr
+
+
+def _shape_text(shape: tuple) -> str:
+    return "(" + ", ".join("T" if s is None else str(s) for s in shape) + ("," if len(shape) == 1 else "") + ")"
+
+
+@dataclass(frozen=True, eq=False)
+class ArmRecord:
+    """One arm's signals, one row every ``dt`` (2 ms), columns J1..J7.
+
+    Attributes:
+        theta: joint angles [rad], (T, 7); the encoder-quantised measurement.
+        omega: joint velocities [rad/s], (T, 7); pseudo-derivative of ``theta``.
+        tau: reaction-force-observer torque estimate [N·m], (T, 7).
+        tau_ref: reference torque commanded to the joint [N·m], (T, 7).
+
+    The arrays are copied to read-only float64 arrays; all must be finite and share T.
+    """
+
+    theta: np.ndarray
+    omega: np.ndarray
+    tau: np.ndarray
+    tau_ref: np.ndarray
+
+    def __post_init__(self) -> None:
+        theta = _frozen_array(self.theta, "theta", (None, N_JOINTS))
+        object.__setattr__(self, "theta", theta)
+        for name in _ARM_FIELDS[1:]:
+            object.__setattr__(self, name, _frozen_array(getattr(self, name), name, (theta.shape[0], N_JOINTS)))
+
+    def __len__(self) -> int:
+        return int(self.theta.shape[0])
+
+
+@dataclass(frozen=True, eq=False)
+class Demonstration:
+    """One bilateral-control demonstration (leader driven by the operator, follower writing).
+
+    Attributes:
+        character: the character written, e.g. ``"A"``.
+        seed: seed of the run that produced it (operator variation, noise).
+        dt: sampling period [s], 0.002 in the paper.
+        leader: the leader arm's :class:`ArmRecord`, T rows.
+        follower: the follower arm's :class:`ArmRecord`, T rows.
+        board_force: true wall force on the pen tip, world frame [N], (T, 3).
+        pen_tip: follower pen-tip position, world frame [m], (T, 3).
+        pen_xy: follower pen tip in board coordinates [m], (T, 2).
+        ink: bool (T,), True where the pen left ink.
+        meta: JSON-serialisable dict (gains, model info, software versions, operator
+            variation, ...). It is stored as its JSON round trip, so tuples become lists.
+
+    ``len(demo)`` is T; :attr:`time` is ``arange(T) * dt`` [s]. Arrays are read-only.
+    """
+
+    character: str
+    seed: int
+    dt: float
+    leader: ArmRecord
+    follower: ArmRecord
+    board_force: np.ndarray
+    pen_tip: np.ndarray
+    pen_xy: np.ndarray
+    ink: np.ndarray
+    meta: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.character, str) or not self.character:
+            raise InvalidInput(f"character must be a non-empty str, got {self.character!r}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)):
+            raise InvalidInput(f"seed must be an int, got {self.seed!r}")
+        object.__setattr__(self, "seed", int(self.seed))
+        try:
+            dt = float(self.dt)
+        except (TypeError, ValueError):
+            raise InvalidInput(f"dt must be a positive number of seconds, got {self.dt!r}") from None
+        if not math.isfinite(dt) or dt <= 0:
+            raise InvalidInput(f"dt must be a positive number of seconds, got {self.dt!r}")
+        object.__setattr__(self, "dt", dt)
+        for arm in ("leader", "follower"):
+            if not isinstance(getattr(self, arm), ArmRecord):
+                raise InvalidInput(f"{arm} must be an ArmRecord, got {type(getattr(self, arm)).__name__}")
+        n = len(self.follower)
+        if n < 1:
+            raise InvalidInput("a demonstration needs at least one sample (T >= 1), got T=0")
+        if len(self.leader) != n:
+            raise InvalidInput(f"leader has T={len(self.leader)} samples but follower has T={n}")
+        object.__setattr__(self, "board_force", _frozen_array(self.board_force, "board_force", (n, 3)))
+        object.__setattr__(self, "pen_tip", _frozen_array(self.pen_tip, "pen_tip", (n, 3)))
+        object.__setattr__(self, "pen_xy", _frozen_array(self.pen_xy, "pen_xy", (n, 2)))
+        ink = np.asarray(self.ink)
+        if ink.dtype != bool:
+            raise InvalidInput(f"ink must be a bool array of shape ({n},), got dtype {ink.dtype}")
+        object.__setattr__(self, "ink", _frozen_array(ink, "ink", (n,), dtype=bool))
+        if not isinstance(self.meta, dict):
+            raise InvalidInput(f"meta must be a dict, got {type(self.meta).__name__}")
+        object.__setattr__(self, "meta", json.loads(_to_json(self.meta, "meta")))
+
+    def __len__(self) -> int:
+        return len(self.follower)
+
+    @property
+    def time(self) -> np.ndarray:
+        """Sample times [s], (T,): ``arange(T) * dt``."""
+        return np.arange(len(self)) * self.dt
+
+
+_DATASETS = tuple(f"{arm}/{name}" for arm in ("leader", "follower") for name in _ARM_FIELDS) + (
+    "board_force",
+    "pen_tip",
+    "pen_xy",
+    "ink",
+)
+
+
+def _get(demo: Demonstration, key: str) -> np.ndarray:
+    obj: Any = demo
+    for part in key.split("/"):
+        obj = getattr(obj, part)
+    return obj
+
+
+def save_demonstrations(
+    path: str | os.PathLike,
+    demos: Sequence[Demonstration],
+    overwrite: bool = False,
+    attrs: dict | None = None,
+) -> Path:
+    """Write ``demos`` to a new HDF5 file at ``path`` (schema in the module docstring).
+
+    The file is written to a temporary file beside ``path`` and renamed onto it only
+    when complete, so a failure leaves any existing file untouched. ``attrs`` are extra
+    file-level attributes: str/int/float/bool values are stored as they are, anything
+    else as JSON text (listed in the ``json_attrs`` attribute; :func:`load_attrs`
+    decodes them). Raises :class:`~efb_pin.errors.FileExistsRefused` if ``path``
+    exists and ``overwrite`` is False. Returns ``path``.
+    """
+    import h5py
+
+    if isinstance(demos, Demonstration):
+        demos = [demos]
+    demos = list(demos)
+    if not demos:
+        raise InvalidInput("demos is empty; save_demonstrations needs at least one Demonstration")
+    for i, d in enumerate(demos):
+        if not isinstance(d, Demonstration):
+            raise InvalidInput(f"demos[{i}] is a {type(d).__name__}, expected a Demonstration")
+    attrs = dict(attrs or {})
+    clash = sorted(set(attrs) & set(_RESERVED_ATTRS))
+    if clash:
+        raise InvalidInput(f"attrs may not set the reserved keys {clash}; reserved: {list(_RESERVED_ATTRS)}")
+    plain: dict[str, Any] = {}
+    encoded: dict[str, str] = {}
+    for key, value in attrs.items():
+        if not isinstance(key, str) or not key or "/" in key:
+            raise InvalidInput(f"attrs key {key!r} must be a non-empty str without '/'")
+        if isinstance(value, (str, bool, int, float, np.generic)):
+            plain[key] = value.item() if isinstance(value, np.generic) else value
+        else:
+            encoded[key] = _to_json(value, f"attrs[{key!r}]")
+
+    with atomic_path(path, overwrite) as tmp:
+        with h5py.File(tmp, "w") as f:
+            f.attrs["format"] = FORMAT
+            f.attrs["schema_version"] = SCHEMA_VERSION
+            f.attrs["efb_pin_version"] = _package_version()
+            f.attrs["json_attrs"] = json.dumps(sorted(encoded))
+            for key, value in plain.items():
+                f.attrs[key] = value
+            for key, value in encoded.items():
+                f.attrs[key] = value
+            root = f.create_group("demos")
+            for i, demo in enumerate(demos):
+                g = root.create_group(f"{i:03d}")
+                g.attrs["character"] = demo.character
+                g.attrs["seed"] = int(demo.seed)
+                g.attrs["dt"] = float(demo.dt)
+                g.attrs["meta"] = _to_json(demo.meta, f"demos[{i}].meta")
+                for key in _DATASETS:
+                    g.create_dataset(key, data=_get(demo, key), compression="gzip", compression_opts=4)
+    return Path(path)
+
+
+def _open(path: str | os.PathLike):
+    """Open ``path`` for reading as an efb_pin demonstrations file; return the h5py File."""
+    import h5py
+
+    p = Path(path)
+    if not p.exists():
+        raise InvalidInput(f"demonstrations file {p} does not exist")
+    if not p.is_file():
+        raise InvalidInput(f"demonstrations path {p} is not a file")
+    try:
+        is_hdf5 = h5py.is_hdf5(p)
+    except OSError:
+        is_hdf5 = False
+    if not is_hdf5:
+        raise InvalidInput(f"{p} is not an HDF5 file (expected an efb_pin demonstrations file)")
+    try:
+        f = h5py.File(p, "r")
+    except OSError as exc:
+        raise InvalidInput(f"{p} is a corrupted or unreadable HDF5 file: {exc}") from exc
+    try:
+        fmt = _plain(f.attrs.get("format"))
+        if fmt != FORMAT:
+            raise InvalidInput(f"{p} has format={fmt!r}; expected format={FORMAT!r}")
+        ver = _plain(f.attrs.get("schema_version"))
+        if not isinstance(ver, int) or isinstance(ver, bool) or ver != SCHEMA_VERSION:
+            raise InvalidInput(
+                f"{p} has schema_version={ver!r}; this efb_pin reads schema_version={SCHEMA_VERSION}"
+            )
+    except Exception:
+        f.close()
+        raise
+    return f
+
+
+def _plain(value: Any) -> Any:
+    """An HDF5 attribute value as a plain Python value (bytes decoded, numpy scalars unwrapped)."""
+    if isinstance(value, bytes):
+        return value.decode(errors="replace")
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
+
+
+def _text(value: Any) -> str:
+    return value.decode() if isinstance(value, bytes) else str(value)
+
+
+def load_demonstrations(path: str | os.PathLike) -> list[Demonstration]:
+    """Read every demonstration of the file at ``path``, in stored order.
+
+    Raises :class:`~efb_pin.errors.InvalidInput`, naming the path and what was found,
+    for a missing file, a file that is not HDF5, a corrupted file, a wrong ``format``
+    or ``schema_version``, or content that fails :class:`Demonstration`'s checks.
+    """
+    p = Path(path)
+    f = _open(p)
+    out: list[Demonstration] = []
+    try:
+        if "demos" not in f:
+            raise InvalidInput(f"{p} has no /demos group")
+        names = sorted(f["demos"].keys())
+        for name in names:
+            where = f"{p}:/demos/{name}"
+            try:
+                g = f["demos"][name]
+                arrays = {key: g[key][()] for key in _DATASETS}
+                arms = {
+                    arm: ArmRecord(**{n: arrays[f"{arm}/{n}"] for n in _ARM_FIELDS}) for arm in ("leader", "follower")
+                }
+                out.append(
+                    Demonstration(
+                        character=_text(g.attrs["character"]),
+                        seed=int(g.attrs["seed"]),
+                        dt=float(g.attrs["dt"]),
+                        leader=arms["leader"],
+                        follower=arms["follower"],
+                        board_force=arrays["board_force"],
+                        pen_tip=arrays["pen_tip"],
+                        pen_xy=arrays["pen_xy"],
+                        ink=arrays["ink"],
+                        meta=json.loads(_text(g.attrs["meta"])),
+                    )
+                )
+            except InvalidInput as exc:
+                raise InvalidInput(f"{where}: {exc}") from exc
+            except (KeyError, OSError, ValueError, TypeError) as exc:
+                raise InvalidInput(f"{where} is corrupted or incomplete: {type(exc).__name__}: {exc}") from exc
+    finally:
+        f.close()
+    return out
+
+
+def load_attrs(path: str | os.PathLike) -> dict:
+    """The file-level attributes of a demonstrations file, JSON-encoded ones decoded.
+
+    Includes ``format``, ``schema_version`` and ``efb_pin_version``; same errors as
+    :func:`load_demonstrations`.
+    """
+    p = Path(path)
+    f = _open(p)
+    try:
+        raw = {k: f.attrs[k] for k in f.attrs.keys()}
+    finally:
+        f.close()
+    json_keys = set(json.loads(_text(raw.pop("json_attrs", "[]"))))
+    out: dict[str, Any] = {}
+    for k, v in raw.items():
+        out[k] = json.loads(_text(v)) if k in json_keys else _plain(v)
+    return out
+
