@@ -35,9 +35,10 @@ from __future__ import annotations
 import json
 import math
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -46,13 +47,13 @@ from .errors import InvalidInput
 
 __all__ = [
     "FORMAT",
-    "SCHEMA_VERSION",
     "N_JOINTS",
+    "SCHEMA_VERSION",
     "ArmRecord",
     "Demonstration",
-    "save_demonstrations",
-    "load_demonstrations",
     "load_attrs",
+    "load_demonstrations",
+    "save_demonstrations",
 ]
 
 FORMAT = "efb_pin.demonstrations"
@@ -64,17 +65,16 @@ _RESERVED_ATTRS = ("format", "schema_version", "efb_pin_version", "json_attrs")
 
 def _package_version() -> str:
     """The efb_pin version string, or ``"unknown"`` when it cannot be found."""
-    try:
-        from . import __version__  # type: ignore[attr-defined]
+    from importlib.metadata import PackageNotFoundError, version
 
-        return str(__version__)
-    except Exception:  # noqa: BLE001 - any failure means "not known"
-        pass
-    try:
-        from importlib.metadata import version
+    import efb_pin
 
+    found = getattr(efb_pin, "__version__", None)
+    if found is not None:
+        return str(found)
+    try:
         return version("efb_pin")
-    except Exception:  # noqa: BLE001
+    except PackageNotFoundError:
         return "unknown"
 
 
@@ -90,7 +90,9 @@ def _to_json(value: Any, what: str) -> str:
     try:
         return json.dumps(value, default=_json_default, allow_nan=False, sort_keys=True)
     except (TypeError, ValueError) as exc:
-        raise InvalidInput(f"{what} must be JSON-serialisable (finite numbers, str, list, dict): {exc}") from exc
+        raise InvalidInput(
+            f"{what} must be JSON-serialisable (finite numbers, str, list, dict): {exc}"
+        ) from exc
 
 
 def _frozen_array(value: Any, name: str, shape: tuple, dtype: type = np.float64) -> np.ndarray:
@@ -98,7 +100,9 @@ def _frozen_array(value: Any, name: str, shape: tuple, dtype: type = np.float64)
     try:
         arr = np.array(value, dtype=dtype, copy=True)
     except (TypeError, ValueError) as exc:
-        raise InvalidInput(f"{name} must be a numeric array of shape {_shape_text(shape)}: {exc}") from exc
+        raise InvalidInput(
+            f"{name} must be a numeric array of shape {_shape_text(shape)}: {exc}"
+        ) from exc
     if arr.ndim != len(shape) or any(s is not None and a != s for a, s in zip(arr.shape, shape)):
         raise InvalidInput(f"{name} has shape {arr.shape}; expected {_shape_text(shape)}")
     if dtype is not bool and not np.all(np.isfinite(arr)):
@@ -109,7 +113,12 @@ def _frozen_array(value: Any, name: str, shape: tuple, dtype: type = np.float64)
 
 
 def _shape_text(shape: tuple) -> str:
-    return "(" + ", ".join("T" if s is None else str(s) for s in shape) + ("," if len(shape) == 1 else "") + ")"
+    return (
+        "("
+        + ", ".join("T" if s is None else str(s) for s in shape)
+        + ("," if len(shape) == 1 else "")
+        + ")"
+    )
 
 
 @dataclass(frozen=True, eq=False)
@@ -134,7 +143,9 @@ class ArmRecord:
         theta = _frozen_array(self.theta, "theta", (None, N_JOINTS))
         object.__setattr__(self, "theta", theta)
         for name in _ARM_FIELDS[1:]:
-            object.__setattr__(self, name, _frozen_array(getattr(self, name), name, (theta.shape[0], N_JOINTS)))
+            object.__setattr__(
+                self, name, _frozen_array(getattr(self, name), name, (theta.shape[0], N_JOINTS))
+            )
 
     def __len__(self) -> int:
         return int(self.theta.shape[0])
@@ -180,19 +191,25 @@ class Demonstration:
         try:
             dt = float(self.dt)
         except (TypeError, ValueError):
-            raise InvalidInput(f"dt must be a positive number of seconds, got {self.dt!r}") from None
+            raise InvalidInput(
+                f"dt must be a positive number of seconds, got {self.dt!r}"
+            ) from None
         if not math.isfinite(dt) or dt <= 0:
             raise InvalidInput(f"dt must be a positive number of seconds, got {self.dt!r}")
         object.__setattr__(self, "dt", dt)
         for arm in ("leader", "follower"):
             if not isinstance(getattr(self, arm), ArmRecord):
-                raise InvalidInput(f"{arm} must be an ArmRecord, got {type(getattr(self, arm)).__name__}")
+                raise InvalidInput(
+                    f"{arm} must be an ArmRecord, got {type(getattr(self, arm)).__name__}"
+                )
         n = len(self.follower)
         if n < 1:
             raise InvalidInput("a demonstration needs at least one sample (T >= 1), got T=0")
         if len(self.leader) != n:
             raise InvalidInput(f"leader has T={len(self.leader)} samples but follower has T={n}")
-        object.__setattr__(self, "board_force", _frozen_array(self.board_force, "board_force", (n, 3)))
+        object.__setattr__(
+            self, "board_force", _frozen_array(self.board_force, "board_force", (n, 3))
+        )
         object.__setattr__(self, "pen_tip", _frozen_array(self.pen_tip, "pen_tip", (n, 3)))
         object.__setattr__(self, "pen_xy", _frozen_array(self.pen_xy, "pen_xy", (n, 2)))
         ink = np.asarray(self.ink)
@@ -255,7 +272,9 @@ def save_demonstrations(
     attrs = dict(attrs or {})
     clash = sorted(set(attrs) & set(_RESERVED_ATTRS))
     if clash:
-        raise InvalidInput(f"attrs may not set the reserved keys {clash}; reserved: {list(_RESERVED_ATTRS)}")
+        raise InvalidInput(
+            f"attrs may not set the reserved keys {clash}; reserved: {list(_RESERVED_ATTRS)}"
+        )
     plain: dict[str, Any] = {}
     encoded: dict[str, str] = {}
     for key, value in attrs.items():
@@ -266,25 +285,24 @@ def save_demonstrations(
         else:
             encoded[key] = _to_json(value, f"attrs[{key!r}]")
 
-    with atomic_path(path, overwrite) as tmp:
-        with h5py.File(tmp, "w") as f:
-            f.attrs["format"] = FORMAT
-            f.attrs["schema_version"] = SCHEMA_VERSION
-            f.attrs["efb_pin_version"] = _package_version()
-            f.attrs["json_attrs"] = json.dumps(sorted(encoded))
-            for key, value in plain.items():
-                f.attrs[key] = value
-            for key, value in encoded.items():
-                f.attrs[key] = value
-            root = f.create_group("demos")
-            for i, demo in enumerate(demos):
-                g = root.create_group(f"{i:03d}")
-                g.attrs["character"] = demo.character
-                g.attrs["seed"] = int(demo.seed)
-                g.attrs["dt"] = float(demo.dt)
-                g.attrs["meta"] = _to_json(demo.meta, f"demos[{i}].meta")
-                for key in _DATASETS:
-                    g.create_dataset(key, data=_get(demo, key), compression="gzip", compression_opts=4)
+    with atomic_path(path, overwrite) as tmp, h5py.File(tmp, "w") as f:
+        f.attrs["format"] = FORMAT
+        f.attrs["schema_version"] = SCHEMA_VERSION
+        f.attrs["efb_pin_version"] = _package_version()
+        f.attrs["json_attrs"] = json.dumps(sorted(encoded))
+        for key, value in plain.items():
+            f.attrs[key] = value
+        for key, value in encoded.items():
+            f.attrs[key] = value
+        root = f.create_group("demos")
+        for i, demo in enumerate(demos):
+            g = root.create_group(f"{i:03d}")
+            g.attrs["character"] = demo.character
+            g.attrs["seed"] = int(demo.seed)
+            g.attrs["dt"] = float(demo.dt)
+            g.attrs["meta"] = _to_json(demo.meta, f"demos[{i}].meta")
+            for key in _DATASETS:
+                g.create_dataset(key, data=_get(demo, key), compression="gzip", compression_opts=4)
     return Path(path)
 
 
@@ -355,7 +373,8 @@ def load_demonstrations(path: str | os.PathLike) -> list[Demonstration]:
                 g = f["demos"][name]
                 arrays = {key: g[key][()] for key in _DATASETS}
                 arms = {
-                    arm: ArmRecord(**{n: arrays[f"{arm}/{n}"] for n in _ARM_FIELDS}) for arm in ("leader", "follower")
+                    arm: ArmRecord(**{n: arrays[f"{arm}/{n}"] for n in _ARM_FIELDS})
+                    for arm in ("leader", "follower")
                 }
                 out.append(
                     Demonstration(
@@ -374,7 +393,9 @@ def load_demonstrations(path: str | os.PathLike) -> list[Demonstration]:
             except InvalidInput as exc:
                 raise InvalidInput(f"{where}: {exc}") from exc
             except (KeyError, OSError, ValueError, TypeError) as exc:
-                raise InvalidInput(f"{where} is corrupted or incomplete: {type(exc).__name__}: {exc}") from exc
+                raise InvalidInput(
+                    f"{where} is corrupted or incomplete: {type(exc).__name__}: {exc}"
+                ) from exc
     finally:
         f.close()
     return out
@@ -389,7 +410,7 @@ def load_attrs(path: str | os.PathLike) -> dict:
     p = Path(path)
     f = _open(p)
     try:
-        raw = {k: f.attrs[k] for k in f.attrs.keys()}
+        raw = {k: f.attrs[k] for k in f.attrs}
     finally:
         f.close()
     json_keys = set(json.loads(_text(raw.pop("json_attrs", "[]"))))
@@ -397,4 +418,3 @@ def load_attrs(path: str | os.PathLike) -> dict:
     for k, v in raw.items():
         out[k] = json.loads(_text(v)) if k in json_keys else _plain(v)
     return out
-

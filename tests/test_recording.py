@@ -28,7 +28,9 @@ def make_demo(seed: int = 0, T: int = 600, character: str = "A") -> Demonstratio
     tau = 0.3 * np.sin(w * t + ph + 0.5)
 
     def arm(scale: float) -> ArmRecord:
-        return ArmRecord(theta=scale * theta, omega=scale * omega, tau=scale * tau, tau_ref=-scale * tau)
+        return ArmRecord(
+            theta=scale * theta, omega=scale * omega, tau=scale * tau, tau_ref=-scale * tau
+        )
 
     return Demonstration(
         character=character,
@@ -139,8 +141,17 @@ def test_validation_and_read_only():
     nan[3, 2] = np.nan
     with pytest.raises(InvalidInput, match=r"tau contains a non-finite value at index \[3, 2\]"):
         ArmRecord(good.theta, good.omega, nan, good.tau_ref)
-    kwargs = dict(character="A", seed=0, dt=0.002, leader=d.leader, follower=d.follower,
-                  board_force=d.board_force, pen_tip=d.pen_tip, pen_xy=d.pen_xy, ink=d.ink)
+    kwargs = {
+        "character": "A",
+        "seed": 0,
+        "dt": 0.002,
+        "leader": d.leader,
+        "follower": d.follower,
+        "board_force": d.board_force,
+        "pen_tip": d.pen_tip,
+        "pen_xy": d.pen_xy,
+        "ink": d.ink,
+    }
     with pytest.raises(InvalidInput, match="ink must be a bool"):
         Demonstration(**{**kwargs, "ink": d.ink.astype(float)})
     with pytest.raises(InvalidInput, match="pen_xy has shape"):

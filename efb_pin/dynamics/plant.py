@@ -159,8 +159,11 @@ class Plant:
         )
 
     # ------------------------------------------------------------------ stepping
-    def step(self, tau: np.ndarray) -> None:
+    def step(self, tau: np.ndarray, tau_ext: np.ndarray | None = None) -> None:
         """Advance one control period under joint torque command ``tau`` [N·m], (nv,).
+
+        ``tau_ext`` [N·m], (nv,), is an external joint torque (e.g. an operator's hand),
+        added after the servos' saturation.
 
         The command is saturated at the torque limits (``tau_applied`` keeps what was
         applied). ``contact_force`` and ``normal_force`` hold the board's force on the pen
@@ -176,6 +179,8 @@ class Plant:
         if not math.isfinite(float(tau.sum())):
             raise SimulationDiverged("non-finite torque command", self.k, {"tau": tau.round(4).tolist()})
         self.tau_applied = tau
+        if tau_ext is not None:
+            tau = tau + tau_ext
         model, data, h = self.model, self.data, self.h
         board, fid = self.board, self.robot.pen_frame_id
         q, v = self._q, self._v

@@ -22,7 +22,12 @@ class Whiteboard:
     −μ f_n v_t / sqrt(|v_t|² + ε²) (smooth Coulomb).
 
     Default numbers (see README): a horizontal board 0.08 m above the base, centred 0.30 m in
-    front of it. k = 3000 N/m: a felt marker's tip compresses about 0.3–1 mm under the 1–3 N
+    front of it, 0.40 m wide (world y) and 0.30 m deep (world x). Its x axis points to the
+    robot's right (world −y) and its y axis away from the robot (world +x), so a character
+    written with "up" = board +y reads upright for someone standing behind the robot.
+    Horizontal rather than vertical: the pen then hangs straight down from the wrist with
+    J3, J5 and J7 near zero, gravity loads J2/J4/J6 only, and the pressing force is along
+    gravity, which keeps the writing pose far from joint limits and singularities. k = 3000 N/m: a felt marker's tip compresses about 0.3–1 mm under the 1–3 N
     of writing, which is 2e3–1e4 N/m; we take the softer end so that the pen's own
     compliance is in the law. c = 30 N·s/m gives a damping ratio of about 0.3–0.5 for the
     0.5–1 kg the arm's inertia presents at the tip, so the pen does not bounce, yet the
@@ -41,13 +46,13 @@ class Whiteboard:
 
     origin: np.ndarray = field(default_factory=lambda: np.array([0.30, 0.0, 0.08]))
     normal: np.ndarray = field(default_factory=lambda: np.array([0.0, 0.0, 1.0]))
-    axis_x: np.ndarray = field(default_factory=lambda: np.array([1.0, 0.0, 0.0]))
+    axis_x: np.ndarray = field(default_factory=lambda: np.array([0.0, -1.0, 0.0]))
     stiffness: float = 3000.0
     damping: float = 30.0
     friction: float = 0.25
     friction_smoothing: float = 1e-3
     ink_threshold: float = 0.05
-    half_extent: tuple[float, float] = (0.15, 0.20)
+    half_extent: tuple[float, float] = (0.20, 0.15)
     axis_y: np.ndarray = field(init=False)
     #: Rows axis_x, axis_y, normal: world vector -> board axes, shape (3, 3).
     frame: np.ndarray = field(init=False)

@@ -28,8 +28,8 @@ from __future__ import annotations
 
 import hashlib
 import math
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
-from typing import Sequence
 
 import numpy as np
 import torch
@@ -38,25 +38,25 @@ from ..errors import InvalidInput, check_choice
 from ..recording import ArmRecord, Demonstration
 
 __all__ = [
-    "USED_JOINTS",
+    "FILTER_MODES",
     "STATE_DIM",
     "STATE_NAMES",
-    "UPPER_CONTENTS",
-    "FILTER_MODES",
     "STD_FLOOR",
-    "Recipe",
+    "UPPER_CONTENTS",
+    "USED_JOINTS",
     "Normalizer",
+    "Recipe",
     "SequenceDataset",
-    "arm_state",
-    "lowpass",
-    "coarse_pairs",
-    "pad_last",
-    "fit_normalizer",
-    "make_sequence_dataset",
-    "build_dataset",
     "add_input_noise",
-    "split_demonstrations",
+    "arm_state",
+    "build_dataset",
+    "coarse_pairs",
     "data_hash",
+    "fit_normalizer",
+    "lowpass",
+    "make_sequence_dataset",
+    "pad_last",
+    "split_demonstrations",
     "upper_dim",
 ]
 
@@ -73,9 +73,9 @@ STATE_NAMES: tuple[str, ...] = tuple(
 
 _N = len(USED_JOINTS)
 UPPER_CONTENTS: dict[str, tuple[int, ...]] = {
-    "theta": tuple(range(0, _N)),
-    "theta,dtheta": tuple(range(0, 2 * _N)),
-    "theta,dtheta,tau": tuple(range(0, 3 * _N)),
+    "theta": tuple(range(_N)),
+    "theta,dtheta": tuple(range(2 * _N)),
+    "theta,dtheta,tau": tuple(range(3 * _N)),
 }
 """Upper-layer content name → indices of the follower-state channels it carries (6, 12, 18)."""
 
@@ -117,21 +117,24 @@ class Recipe:
     filter_mode: str = "zero_phase"
 
     def __post_init__(self) -> None:
-        for name in ("dt", "cutoff", "lr"):
+        for name in ("dt", "cutoff", "lr", "noise_var"):
             v = getattr(self, name)
-            if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v) or v <= 0:
-                raise InvalidInput(f"Recipe.{name}={v!r} must be a positive finite number")
+            ok = isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool)
+            if not ok or not math.isfinite(v) or v < 0 or (v == 0 and name != "noise_var"):
+                need = "a finite number >= 0" if name == "noise_var" else "a positive finite number"
+                raise InvalidInput(f"Recipe.{name}={v!r} must be {need}")
+            object.__setattr__(self, name, float(v))
         for name in ("stride", "batch_size", "epochs"):
             v = getattr(self, name)
             if not isinstance(v, (int, np.integer)) or isinstance(v, bool) or v < 1:
                 raise InvalidInput(f"Recipe.{name}={v!r} must be an int >= 1")
-        if not isinstance(self.noise_var, (int, float)) or not math.isfinite(self.noise_var) or self.noise_var < 0:
-            raise InvalidInput(f"Recipe.noise_var={self.noise_var!r} must be a finite number >= 0")
+            object.__setattr__(self, name, int(v))
         check_choice("Recipe.filter_mode", self.filter_mode, FILTER_MODES)
         nyquist = math.pi / self.dt
         if self.cutoff >= nyquist:
             raise InvalidInput(
-                f"Recipe.cutoff={self.cutoff} rad/s must be below the Nyquist frequency pi/dt={nyquist:.1f} rad/s"
+                f"Recipe.cutoff={self.cutoff} rad/s must be below the Nyquist frequency "
+                f"pi/dt={nyquist:.1f} rad/s"
             )
 
     def to_dict(self) -> dict:
@@ -139,9 +142,9 @@ class Recipe:
         return asdict(self)
 
     @classmethod
-    def from_dict(cls, d: dict) -> "Recipe":
+    def from_dict(cls, d: dict) -> Recipe:
         """Inverse of :meth:`to_dict`; unknown keys raise :class:`InvalidInput`."""
-        known = {f for f in cls.__dataclass_fields__}
+        known = set(cls.__dataclass_fields__)
         extra = sorted(set(d) - known)
         if extra:
             raise InvalidInput(f"unknown Recipe keys {extra}; valid keys: {sorted(known)}")
@@ -171,7 +174,9 @@ def lowpass(x: np.ndarray, cutoff: float, dt: float, zero_phase: bool) -> np.nda
     """
     arr = np.array(x, dtype=np.float64, copy=True)
     if arr.ndim not in (1, 2) or arr.shape[0] < 1:
-        raise InvalidInput(f"lowpass expects x of shape (T,) or (T, C) with T >= 1, got {arr.shape}")
+        raise InvalidInput(
+            f"lowpass expects x of shape (T,) or (T, C) with T >= 1, got {arr.shape}"
+        )
     if not (cutoff > 0 and dt > 0) or cutoff * dt >= math.pi:
         raise InvalidInput(f"lowpass needs 0 < cutoff < pi/dt, got cutoff={cutoff}, dt={dt}")
     k = math.tan(cutoff * dt / 2.0)
@@ -232,7 +237,9 @@ def coarse_pairs(
     f_raw = arm_state(demo.follower)
     l_raw = arm_state(demo.leader)
     teacher = np.concatenate([f_raw, l_raw], axis=1)
-    teacher = lowpass(teacher, recipe.cutoff, recipe.dt, zero_phase=recipe.filter_mode == "zero_phase")
+    teacher = lowpass(
+        teacher, recipe.cutoff, recipe.dt, zero_phase=recipe.filter_mode == "zero_phase"
+    )
     out = []
     s = recipe.stride
     for o in range(s):
@@ -243,7 +250,9 @@ def coarse_pairs(
     return out
 
 
-def pad_last(seqs: Sequence[np.ndarray], length: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+def pad_last(
+    seqs: Sequence[np.ndarray], length: int | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """Pad sequences (L_i, D) to one length by repeating each one's last row.
 
     Returns ``(padded (N, L, D), mask (N, L) bool)`` with ``L = length or max L_i`` and
@@ -256,10 +265,14 @@ def pad_last(seqs: Sequence[np.ndarray], length: int | None = None) -> tuple[np.
         raise InvalidInput(f"pad_last cannot pad an empty sequence (lengths {lengths})")
     d = seqs[0].shape[1:]
     if any(s.shape[1:] != d for s in seqs):
-        raise InvalidInput(f"pad_last: sequences have different row shapes {sorted({s.shape[1:] for s in seqs})}")
+        raise InvalidInput(
+            f"pad_last: sequences have different row shapes {sorted({s.shape[1:] for s in seqs})}"
+        )
     L = max(lengths) if length is None else int(length)
     if L < max(lengths):
-        raise InvalidInput(f"pad_last: length={length} is shorter than the longest sequence ({max(lengths)})")
+        raise InvalidInput(
+            f"pad_last: length={length} is shorter than the longest sequence ({max(lengths)})"
+        )
     out = np.empty((len(seqs), L) + d, dtype=np.result_type(*seqs))
     mask = np.zeros((len(seqs), L), dtype=bool)
     for i, s in enumerate(seqs):
@@ -292,7 +305,9 @@ class Normalizer:
         for name in ("f_mean", "f_std", "l_mean", "l_std"):
             arr = np.array(getattr(self, name), dtype=np.float64, copy=True)
             if arr.shape != (STATE_DIM,) or not np.all(np.isfinite(arr)):
-                raise InvalidInput(f"Normalizer.{name} must be {STATE_DIM} finite numbers, got shape {arr.shape}")
+                raise InvalidInput(
+                    f"Normalizer.{name} must be {STATE_DIM} finite numbers, got shape {arr.shape}"
+                )
             if name.endswith("std") and np.any(arr <= 0):
                 raise InvalidInput(f"Normalizer.{name} must be positive, got {arr.tolist()}")
             arr.setflags(write=False)
@@ -327,7 +342,7 @@ class Normalizer:
         return {k: getattr(self, k).tolist() for k in ("f_mean", "f_std", "l_mean", "l_std")}
 
     @classmethod
-    def from_dict(cls, d: dict) -> "Normalizer":
+    def from_dict(cls, d: dict) -> Normalizer:
         """Inverse of :meth:`to_dict`."""
         keys = ("f_mean", "f_std", "l_mean", "l_std")
         missing = [k for k in keys if k not in d]
@@ -404,8 +419,20 @@ def make_sequence_dataset(
     ins, outs, src = [], [], []
     for i, demo in enumerate(demos):
         for o, (x, y) in enumerate(coarse_pairs(demo, upper, recipe)):
-            zx = np.concatenate([normalizer.normalize_f(x[:, :STATE_DIM]), normalizer.normalize_f(x[:, STATE_DIM:], ch)], axis=1)
-            zy = np.concatenate([normalizer.normalize_f(y[:, :STATE_DIM]), normalizer.normalize_l(y[:, STATE_DIM:])], axis=1)
+            zx = np.concatenate(
+                [
+                    normalizer.normalize_f(x[:, :STATE_DIM]),
+                    normalizer.normalize_f(x[:, STATE_DIM:], ch),
+                ],
+                axis=1,
+            )
+            zy = np.concatenate(
+                [
+                    normalizer.normalize_f(y[:, :STATE_DIM]),
+                    normalizer.normalize_l(y[:, STATE_DIM:]),
+                ],
+                axis=1,
+            )
             ins.append(zx)
             outs.append(zy)
             src.append((i, o))
@@ -444,7 +471,9 @@ def build_dataset(
     )
 
 
-def add_input_noise(inputs: torch.Tensor, noise_var: float, generator: torch.Generator) -> torch.Tensor:
+def add_input_noise(
+    inputs: torch.Tensor, noise_var: float, generator: torch.Generator
+) -> torch.Tensor:
     """``inputs`` plus fresh Gaussian noise of variance ``noise_var`` (normalised units)."""
     if noise_var == 0:
         return inputs
@@ -476,7 +505,11 @@ def data_hash(demos: Sequence[Demonstration]) -> str:
     h = hashlib.sha256()
     for d in demos:
         h.update(f"demo|{d.character}|{d.seed}|{d.dt!r}|".encode())
-        arrays = {f"{arm}/{n}": getattr(getattr(d, arm), n) for arm in ("leader", "follower") for n in ("theta", "omega", "tau", "tau_ref")}
+        arrays = {
+            f"{arm}/{n}": getattr(getattr(d, arm), n)
+            for arm in ("leader", "follower")
+            for n in ("theta", "omega", "tau", "tau_ref")
+        }
         arrays.update(board_force=d.board_force, pen_tip=d.pen_tip, pen_xy=d.pen_xy, ink=d.ink)
         for name, arr in arrays.items():
             a = np.ascontiguousarray(arr)

@@ -18,14 +18,15 @@ normalises it like any upper-layer state.
 
 from __future__ import annotations
 
-from typing import Any, Optional, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 import torch
 from torch import nn
 
 from ..errors import InvalidInput, check_choice
-from .data import STATE_DIM, UPPER_CONTENTS, Normalizer
+from .data import STATE_DIM, UPPER_CONTENTS, Normalizer, Recipe
 
 __all__ = ["LowerLayer"]
 
@@ -53,7 +54,9 @@ class LowerLayer:
     in [rad, rad/s, N·m]. ``f_upper`` carries the first ``n_upper`` of these channels.
     """
 
-    def __init__(self, model: nn.Module, normalizer: Normalizer, upper: str, config: Optional[dict] = None):
+    def __init__(
+        self, model: nn.Module, normalizer: Normalizer, upper: str, config: dict | None = None
+    ):
         check_choice("upper", upper, UPPER_CONTENTS)
         self.upper = upper
         self.upper_channels: tuple[int, ...] = UPPER_CONTENTS[upper]
@@ -74,6 +77,13 @@ class LowerLayer:
         """``"mlp"`` or ``"lstm"``."""
         return self.model.kind
 
+    @property
+    def recipe(self) -> Recipe | None:
+        """The training :class:`~efb_pin.learning.data.Recipe` (its ``stride`` is the number
+        of 2 ms steps between network calls), or None if the config does not record it."""
+        r = self.config.get("recipe")
+        return Recipe.from_dict(r) if isinstance(r, dict) else None
+
     def reset(self) -> None:
         """Forget the recurrent state (start of a new run); a no-op for the MLP."""
         self._state = None
@@ -88,7 +98,11 @@ class LowerLayer:
 
     def _inputs(self, f: np.ndarray, f_upper: np.ndarray) -> torch.Tensor:
         z = np.concatenate(
-            [self.normalizer.normalize_f(f), self.normalizer.normalize_f(f_upper, self.upper_channels)], axis=-1
+            [
+                self.normalizer.normalize_f(f),
+                self.normalizer.normalize_f(f_upper, self.upper_channels),
+            ],
+            axis=-1,
         )
         return torch.from_numpy(z.astype(np.float32))
 

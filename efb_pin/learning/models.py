@@ -7,14 +7,12 @@ always ``None``.
 
 from __future__ import annotations
 
-from typing import Optional
-
 import torch
 from torch import nn
 
 from ..errors import InvalidInput, check_choice
 
-__all__ = ["MODEL_KINDS", "MLPLowerLayer", "LSTMLowerLayer", "make_model", "parameter_count"]
+__all__ = ["MODEL_KINDS", "LSTMLowerLayer", "MLPLowerLayer", "make_model", "parameter_count"]
 
 MODEL_KINDS = ("mlp", "lstm")
 
@@ -54,7 +52,9 @@ class MLPLowerLayer(nn.Module):
 
     def forward(self, x: torch.Tensor, state: None = None) -> tuple[torch.Tensor, None]:
         if x.shape[-1] != self.d_in:
-            raise InvalidInput(f"MLPLowerLayer expects x of shape (..., {self.d_in}), got {tuple(x.shape)}")
+            raise InvalidInput(
+                f"MLPLowerLayer expects x of shape (..., {self.d_in}), got {tuple(x.shape)}"
+            )
         return self.net(x), None
 
 
@@ -79,7 +79,7 @@ class LSTMLowerLayer(nn.Module):
         self.head = nn.Linear(hidden, d_out)
 
     def forward(
-        self, x: torch.Tensor, state: Optional[LSTMState] = None
+        self, x: torch.Tensor, state: LSTMState | None = None
     ) -> tuple[torch.Tensor, LSTMState]:
         if x.shape[-1] != self.d_in or x.dim() not in (1, 2, 3):
             raise InvalidInput(

@@ -19,9 +19,9 @@ import copy
 import json
 import math
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Optional, Sequence
 
 import numpy as np
 import torch
@@ -44,12 +44,27 @@ from .data import (
 from .lower_layer import LowerLayer
 from .models import MODEL_KINDS, make_model
 
-__all__ = ["CHECKPOINT_FORMAT", "CHECKPOINT_VERSION", "RUN_FILES", "TrainResult", "train_lower_layer",
-           "save_checkpoint", "load_lower_layer", "evaluate_loss"]
+__all__ = [
+    "CHECKPOINT_FORMAT",
+    "CHECKPOINT_VERSION",
+    "RUN_FILES",
+    "TrainResult",
+    "evaluate_loss",
+    "load_lower_layer",
+    "save_checkpoint",
+    "train_lower_layer",
+]
 
 CHECKPOINT_FORMAT = "efb_pin.lower_layer"
 CHECKPOINT_VERSION = 1
-RUN_FILES = ("best.safetensors", "best.json", "last.safetensors", "last.json", "history.json", "loss.png")
+RUN_FILES = (
+    "best.safetensors",
+    "best.json",
+    "last.safetensors",
+    "last.json",
+    "history.json",
+    "loss.png",
+)
 _SAVE_EVERY = 50  # epochs between refreshes of last.* and history.json during a run
 
 
@@ -74,7 +89,7 @@ class TrainResult:
     history: dict
     best_epoch: int
     best_val_loss: float
-    out_dir: Optional[Path]
+    out_dir: Path | None
 
     def lower_layer(self) -> LowerLayer:
         """A run-time :class:`LowerLayer` over the best weights (shares the model)."""
@@ -101,7 +116,9 @@ def evaluate_loss(model: nn.Module, data: SequenceDataset) -> tuple[float, float
 
 def _sidecar(base: dict, epoch: int, train_loss: float, val_loss: float, which: str) -> dict:
     out = dict(base)
-    out.update(epoch=int(epoch), train_loss=float(train_loss), val_loss=float(val_loss), which=which)
+    out.update(
+        epoch=int(epoch), train_loss=float(train_loss), val_loss=float(val_loss), which=which
+    )
     return out
 
 
@@ -121,7 +138,10 @@ def save_checkpoint(
     side = p.with_suffix(".json")
     check_writable(p, overwrite)
     check_writable(side, overwrite)
-    tensors = {k: v.detach().to("cpu", torch.float32).contiguous().clone() for k, v in model.state_dict().items()}
+    tensors = {
+        k: v.detach().to("cpu", torch.float32).contiguous().clone()
+        for k, v in model.state_dict().items()
+    }
     meta = {k: str(sidecar[k]) for k in ("format", "model", "upper", "epoch")}
     with atomic_path(p, overwrite) as tmp:
         save_file(tensors, str(tmp), metadata=meta)
@@ -155,7 +175,7 @@ def train_lower_layer(
     val_demos: Sequence[Demonstration],
     model: str = "mlp",
     upper: str = "theta,dtheta,tau",
-    recipe: Recipe = Recipe(),
+    recipe: Recipe = Recipe(),  # noqa: B008 - frozen, never mutated
     seed: int = 0,
     out_dir: str | os.PathLike | None = None,
     progress: bool = True,
@@ -209,7 +229,12 @@ def train_lower_layer(
         "efb_pin_version": _package_version(),
         "torch_version": torch.__version__,
     }
-    history: dict[str, list] = {"epoch": [], "train_loss": [], "val_loss": [], "val_loss_masked": []}
+    history: dict[str, list] = {
+        "epoch": [],
+        "train_loss": [],
+        "val_loss": [],
+        "val_loss_masked": [],
+    }
     written: set[str] = set()
 
     def ow(name: str) -> bool:
@@ -219,11 +244,18 @@ def train_lower_layer(
 
     def save(name: str, sidecar: dict) -> None:
         assert out is not None
-        save_checkpoint(out / f"{name}.safetensors", net, sidecar, overwrite=ow(f"{name}.safetensors") | ow(f"{name}.json"))
+        save_checkpoint(
+            out / f"{name}.safetensors",
+            net,
+            sidecar,
+            overwrite=ow(f"{name}.safetensors") | ow(f"{name}.json"),
+        )
 
     def save_history() -> None:
         assert out is not None
-        write_text_atomic(out / "history.json", json.dumps(history, indent=1) + "\n", ow("history.json"))
+        write_text_atomic(
+            out / "history.json", json.dumps(history, indent=1) + "\n", ow("history.json")
+        )
 
     best_state = copy.deepcopy(net.state_dict())
     best_epoch, best_val, best_side = 0, math.inf, None
@@ -232,9 +264,15 @@ def train_lower_layer(
     prev_det = torch.are_deterministic_algorithms_enabled()
     prev_warn = torch.is_deterministic_algorithms_warn_only_enabled()
     torch.use_deterministic_algorithms(True, warn_only=True)
+    bar = None
     try:
-        bar = tqdm(range(1, recipe.epochs + 1), disable=not progress, desc=f"train {model} [{upper}]", unit="epoch")
-        for epoch in bar:
+        bar = tqdm(
+            range(1, recipe.epochs + 1),
+            disable=not progress,
+            desc=f"train {model} [{upper}]",
+            unit="epoch",
+        )
+        for epoch in bar:  # closed in the finally clause
             net.train()
             perm = torch.randperm(n, generator=gen)
             noisy = add_input_noise(train.inputs, recipe.noise_var, gen)
@@ -246,7 +284,7 @@ def train_lower_layer(
                 opt.zero_grad(set_to_none=True)
                 loss.backward()
                 opt.step()
-                total += float(loss) * len(idx)
+                total += loss.item() * len(idx)
             train_loss = total / n
             val_loss, val_masked = evaluate_loss(net, val)
             if not math.isfinite(train_loss) or not math.isfinite(val_loss):
@@ -267,12 +305,15 @@ def train_lower_layer(
                 save("last", _sidecar(base, epoch, train_loss, val_loss, "last"))
                 save_history()
             bar.set_postfix(train=f"{train_loss:.3g}", val=f"{val_loss:.3g}", best=best_epoch)
-        bar.close()
     finally:
+        if bar is not None:
+            bar.close()
         torch.use_deterministic_algorithms(prev_det, warn_only=prev_warn)
 
     if out is not None:
-        _plot_losses(out / "loss.png", history, f"{model} lower layer, upper = [{upper}]", ow("loss.png"))
+        _plot_losses(
+            out / "loss.png", history, f"{model} lower layer, upper = [{upper}]", ow("loss.png")
+        )
     net.load_state_dict(best_state)
     net.eval()
     assert best_side is not None
@@ -295,14 +336,22 @@ def _read_sidecar(path: Path) -> dict:
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise CheckpointError(f"checkpoint sidecar {path} is not readable JSON: {exc}") from exc
     if not isinstance(cfg, dict):
-        raise CheckpointError(f"checkpoint sidecar {path} holds a {type(cfg).__name__}, expected a JSON object")
+        raise CheckpointError(
+            f"checkpoint sidecar {path} holds a {type(cfg).__name__}, expected a JSON object"
+        )
     if cfg.get("format") != CHECKPOINT_FORMAT:
-        raise CheckpointError(f"{path} has format={cfg.get('format')!r}; expected {CHECKPOINT_FORMAT!r}")
+        raise CheckpointError(
+            f"{path} has format={cfg.get('format')!r}; expected {CHECKPOINT_FORMAT!r}"
+        )
     if cfg.get("version") != CHECKPOINT_VERSION:
         raise CheckpointError(
             f"{path} has version={cfg.get('version')!r}; this efb_pin reads version {CHECKPOINT_VERSION}"
         )
-    missing = [k for k in ("model", "upper", "d_in", "d_out", "hidden", "normalizer", "epoch") if k not in cfg]
+    missing = [
+        k
+        for k in ("model", "upper", "d_in", "d_out", "hidden", "normalizer", "epoch")
+        if k not in cfg
+    ]
     if missing:
         raise CheckpointError(f"checkpoint sidecar {path} lacks the keys {missing}")
     return cfg
@@ -332,7 +381,9 @@ def load_lower_layer(
     elif p.suffix == ".safetensors":
         weights = p
     else:
-        raise CheckpointError(f"checkpoint path {p} is neither a run folder nor a .safetensors file")
+        raise CheckpointError(
+            f"checkpoint path {p} is neither a run folder nor a .safetensors file"
+        )
     if not weights.is_file():
         raise CheckpointError(f"checkpoint file {weights} does not exist")
     cfg = _read_sidecar(weights.with_suffix(".json"))
@@ -355,9 +406,11 @@ def load_lower_layer(
     try:
         with safe_open(str(weights), framework="pt") as f:
             meta = f.metadata() or {}
-            tensors = {k: f.get_tensor(k) for k in f.keys()}
-    except Exception as exc:  # noqa: BLE001 - safetensors raises its own error types
-        raise CheckpointError(f"checkpoint file {weights} is corrupted or unreadable: {exc}") from exc
+            tensors = {k: f.get_tensor(k) for k in f.keys()}  # noqa: SIM118 (not iterable)
+    except Exception as exc:
+        raise CheckpointError(
+            f"checkpoint file {weights} is corrupted or unreadable: {exc}"
+        ) from exc
     for key in ("format", "model", "upper", "epoch"):
         if meta.get(key) != str(cfg[key]):
             raise CheckpointError(
@@ -378,7 +431,9 @@ def load_lower_layer(
             f"{weights} does not fit a {kind} model with d_in={d_in}: missing {missing}, unexpected {extra}, "
             f"wrong shapes {[(k, found[k], expected[k]) for k in wrong]}"
         )
-    bad = sorted(k for k, v in tensors.items() if v.dtype != torch.float32 or not torch.isfinite(v).all())
+    bad = sorted(
+        k for k, v in tensors.items() if v.dtype != torch.float32 or not torch.isfinite(v).all()
+    )
     if bad:
         raise CheckpointError(f"{weights}: tensors {bad} are not finite float32")
     net.load_state_dict(tensors, strict=True)

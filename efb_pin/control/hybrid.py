@@ -1,0 +1,112 @@
+"""Position/force hybrid control of one arm, per joint, at 500 Hz (fact sheet §10).
+
+For each used joint, given this arm's state (θ, ω, τ) and the partner's (θ', ω', τ') — the
+other arm in bilateral control, or the lower layer's predicted leader state in autonomous
+operation:
+
+    τ_p   = J_n/2 · ( Kp (θ' − θ) + Kd (ω' − ω) )      position part
+    τ_f   = −K_f/2 · ( τ' + τ )                          force part
+    τ_ref = τ_p + τ_f + τ̂_dis                            with DOB compensation
+
+The locked joint (J3, index 2) is held at its centre: τ_ref = J_n (Kp_lock (θ_c − θ) −
+Kd_lock ω) + τ̂_dis. τ is the RFOB's estimate (torque the arm exerts on its environment).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from ..dynamics.model import RobotModel
+from ..errors import InvalidInput
+from .filters import PseudoDerivative
+from .observers import DisturbanceObserver, ReactionForceObserver
+from .presets import ControlGains
+
+
+@dataclass
+class ArmState:
+    """What one arm's controller knows at a step: angles [rad], velocities [rad/s] and
+    reaction torques [N·m], each (7,)."""
+
+    theta: np.ndarray
+    omega: np.ndarray
+    tau: np.ndarray
+
+
+class HybridController:
+    """One arm's sensing (pseudo-derivative, DOB, RFOB) and hybrid control law.
+
+    Use in two phases per control step: :meth:`sense` with the new encoder angles, then
+    :meth:`command` with the partner's state; the command is saturated at the torque limits
+    and remembered as the torque the observers see at the next step.
+
+    Args:
+        robot: The exact model.  gains: A :class:`ControlGains` preset.
+        theta0: Initial angles [rad], (7,) (velocity zero, DOB at the gravity torque here).
+    """
+
+    def __init__(self, robot: RobotModel, gains: ControlGains, theta0: np.ndarray):
+        theta0 = np.asarray(theta0, dtype=float)
+        if theta0.shape != (robot.nq,):
+            raise InvalidInput(f"theta0 must have shape ({robot.nq},), got {theta0.shape}")
+        if gains.kp.shape != (robot.nv,):
+            raise InvalidInput(f"gains {gains.name!r} are for {gains.kp.size} joints, robot has {robot.nv}")
+        self.robot = robot
+        self.gains = gains
+        self.Jn = np.array(robot.nominal_inertia)
+        dt = gains.dt
+        self.diff = PseudoDerivative(gains.cutoff, dt, theta0)
+        g0 = np.array(pin.computeGeneralizedGravity(robot.model, robot.model.createData(), theta0))
+        self.dob = DisturbanceObserver(self.Jn, gains.cutoff, dt, g0)
+        self.rfob = ReactionForceObserver(robot, self.Jn, gains.cutoff, dt)
+        self.tau_ref = g0.copy()
+        self.limit = np.array(robot.torque_limit)
+        self.half_jn_kp = 0.5 * self.Jn * gains.kp
+        self.half_jn_kd = 0.5 * self.Jn * gains.kd
+        self.half_kf = 0.5 * gains.kf
+        lock = gains.locked_joint
+        self.mask = np.ones(robot.nv)
+        if lock is not None:
+            if not 0 <= lock < robot.nv:
+                raise InvalidInput(f"locked_joint={lock} out of range 0..{robot.nv - 1}")
+            self.mask[lock] = 0.0
+        self.state = ArmState(theta0.copy(), np.zeros(robot.nv), np.zeros(robot.nv))
+
+    def sense(self, theta: np.ndarray) -> ArmState:
+        """Update velocity, DOB and RFOB from encoder angles θ [rad], (7,)."""
+        omega = self.diff(theta)
+        self.dob.update(self.tau_ref, omega)
+        tau = self.rfob.update(self.tau_ref, theta, omega)
+        self.state = ArmState(theta, omega, tau)
+        return self.state
+
+    def command(
+        self,
+        partner_theta: np.ndarray,
+        partner_omega: np.ndarray,
+        partner_tau: np.ndarray,
+        force_scale: float = 1.0,
+    ) -> np.ndarray:
+        """Reference torque τ_ref [N·m], (7,), saturated at the servos' limits.
+
+        Args:
+            partner_theta, partner_omega, partner_tau: the partner's θ [rad], ω [rad/s] and
+                τ [N·m], each (7,).
+            force_scale: Multiplies the force part (1 for the 4-channel law).
+        """
+        s = self.state
+        tau_p = self.half_jn_kp * (partner_theta - s.theta) + self.half_jn_kd * (partner_omega - s.omega)
+        tau_f = -force_scale * self.half_kf * (partner_tau + s.tau)
+        tau_ref = (tau_p + tau_f) * self.mask + self.dob.estimate
+        lock = self.gains.locked_joint
+        if lock is not None:
+            g = self.gains
+            tau_ref[lock] += self.Jn[lock] * (
+                g.lock_kp * (g.locked_angle - s.theta[lock]) - g.lock_kd * s.omega[lock]
+            )
+        tau_ref = np.minimum(np.maximum(tau_ref, -self.limit), self.limit)
+        self.tau_ref = tau_ref
+        return tau_ref
