@@ -48,34 +48,36 @@ class OperatorStyle:
             force is about stiffness × (press_depth − pen compression).
         press_time: Duration of the pen-down and pen-up phases [s].
         dwell: Pause at each stroke's start and end [s].
-        stiffness: Hand stiffness [N/m].  damping: Hand damping [N·s/m].
+        stiffness: Hand stiffness [N/m] (a writing hand is 300–1000 N/m).
+        damping: Hand damping [N·s/m].
         rot_stiffness: Orientation stiffness [N·m/rad].  rot_damping: [N·m·s/rad].
         lookahead: How far ahead in time the hand aims [s].
         visual_gain: How strongly the person corrects what they see the follower's pen do:
             the hand's target moves by this times the in-plane error between the intended
             path and the follower's pen tip [-].
         visual_lag: Time constant of that visual correction [s] (a person's reaction).
+
         tremor: Tremor force amplitude [N] (8–12 Hz).
         settle: Still time before the first stroke [s].
     """
 
     height: float = 0.06
     center: tuple[float, float] = (0.0, 0.0)
-    speed: float = 0.04
+    speed: float = 0.025
     accel: float = 0.25
-    lateral_accel: float = 0.06
+    lateral_accel: float = 0.03
     travel_speed: float = 0.05
     lift: float = 0.008
-    press_depth: float = 0.004
+    press_depth: float = 0.0015
     press_time: float = 0.25
     dwell: float = 0.08
-    stiffness: float = 400.0
-    damping: float = 25.0
+    stiffness: float = 700.0
+    damping: float = 33.0
     rot_stiffness: float = 6.0
     rot_damping: float = 0.35
     lookahead: float = 0.04
     visual_gain: float = 1.0
-    visual_lag: float = 0.05
+    visual_lag: float = 0.03
     tremor: float = 0.03
     settle: float = 0.3
 
@@ -100,8 +102,10 @@ class Variation:
     tremor_phase: tuple[float, float, float] = (0.0, 1.0, 2.0)
 
     @classmethod
-    def draw(cls, seed: int, amount: float = 1.0) -> "Variation":
-        """A seeded variation; ``amount`` scales how far it strays from nominal (0: none)."""
+    def draw(cls, seed: int | tuple[int, ...], amount: float = 1.0) -> "Variation":
+        """A seeded variation; ``amount`` scales how far it strays from nominal (0: none).
+
+        ``seed`` may be a tuple, e.g. (session seed, demonstration index)."""
         rng = np.random.default_rng(seed)
         return cls(
             speed=float(1.0 + amount * rng.uniform(-0.15, 0.15)),
