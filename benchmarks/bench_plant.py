@@ -72,7 +72,12 @@ def run_plant(seconds: float, substeps: int):
 
 
 def run_floor(n_substeps: int, h: float) -> float:
-    """Wall time of n_substeps of bare ABA + semi-implicit Euler on the same model."""
+    """Wall time of n_substeps of bare ABA + semi-implicit Euler on the same model
+    (the median of three runs: the loop is short, so one run is at the mercy of noise)."""
+    return float(np.median([_floor_once(n_substeps, h) for _ in range(3)]))
+
+
+def _floor_once(n_substeps: int, h: float) -> float:
     robot = load_crane_x7()
     model, data = robot.model, robot.model.createData()
     q = CRANE_X7_WRITING_POSE.copy()
@@ -91,11 +96,15 @@ def run_floor(n_substeps: int, h: float) -> float:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--seconds", type=float, default=10.0, help="simulated time [s]")
-    parser.add_argument("--substeps", type=int, default=None, help="plant substeps (default: the plant's)")
+    parser.add_argument(
+        "--substeps", type=int, default=None, help="plant substeps (default: the plant's)"
+    )
     args = parser.parse_args(argv)
     if args.seconds <= 0:
         parser.error("--seconds must be > 0")
-    substeps = args.substeps if args.substeps is not None else inspect.signature(Plant).parameters["substeps"].default
+    substeps = args.substeps
+    if substeps is None:
+        substeps = inspect.signature(Plant).parameters["substeps"].default
     if substeps < 1:
         parser.error("--substeps must be >= 1")
 
@@ -109,13 +118,15 @@ def main(argv=None) -> int:
 
     print(f"scenario: CRANE-X7 pen pressing {FN:.0f} N, circling r = {RADIUS * 1000:.0f} mm "
           f"every {PERIOD:.0f} s on the board")
-    print(f"  control period {plant.dt * 1000:.1f} ms, substeps {substeps} (h = {plant.h * 1000:.2f} ms), "
-          f"{n_steps} steps")
-    print(f"  mean normal force {stats['mean_fn']:.3f} N, inked {100 * stats['ink_fraction']:.1f} % "
-          f"of steps, path span {stats['path_span_mm']:.1f} mm")
+    print(f"  control period {plant.dt * 1000:.1f} ms, substeps {substeps} "
+          f"(h = {plant.h * 1000:.2f} ms), {n_steps} steps")
+    print(f"  mean normal force {stats['mean_fn']:.3f} N, "
+          f"inked {100 * stats['ink_fraction']:.1f} % of steps, "
+          f"path span {stats['path_span_mm']:.1f} mm")
     print(f"simulated time          {sim_time:8.3f} s")
     print(f"wall, plant.step calls  {step_wall:8.3f} s  ({1e6 * step_wall / n_steps:.1f} us/step)")
-    print(f"wall, whole loop        {loop_wall:8.3f} s  (driver incl.; RTF {sim_time / loop_wall:.1f})")
+    print(f"wall, whole loop        {loop_wall:8.3f} s  "
+          f"(driver incl.; RTF {sim_time / loop_wall:.1f})")
     print(f"wall, ABA floor loop    {floor_wall:8.3f} s  ({n_steps * substeps} substeps, "
           f"{1e6 * floor_wall / (n_steps * substeps):.1f} us/substep)")
     print(f"real-time factor (plant steps)  {rtf:7.1f}   target >= {TARGET_RTF:.0f}: "

@@ -22,6 +22,7 @@ from typing import Any
 
 import meshcat
 import meshcat.geometry as mg
+import meshcat.visualizer
 import numpy as np
 import pinocchio as pin
 import umsgpack
@@ -90,7 +91,9 @@ class _SceneRecorder:
 
     def get_image(self):
         if self.forward is None:
-            raise InvalidInput("images need a live meshcat server with a browser (open_server=True)")
+            raise InvalidInput(
+                "images need a live meshcat server and a browser (open_server=True)"
+            )
         return self.forward.get_image()
 
     def open(self):
@@ -125,7 +128,10 @@ def _static_page(commands: list[bytes]) -> str:
 <head>
 <meta charset="utf-8">
 <title>efb_pin meshcat scene</title>
-<style>body {{ margin: 0; }} #meshcat-pane {{ width: 100vw; height: 100vh; overflow: hidden; }}</style>
+<style>
+body {{ margin: 0; }}
+#meshcat-pane {{ width: 100vw; height: 100vh; overflow: hidden; }}
+</style>
 </head>
 <body>
 <div id="meshcat-pane"></div>
@@ -309,7 +315,9 @@ def show(
     except Exception as exc:
         raise InvalidInput(f"cannot build the visual model of {robot.urdf_path}: {exc}") from exc
 
-    server = meshcat.visualizer.ViewerWindow(zmq_url=None, start_server=True, server_args=[]) if open_server else None
+    server = None
+    if open_server:  # meshcat starts its server as a subprocess bound to 127.0.0.1
+        server = meshcat.visualizer.ViewerWindow(zmq_url=None, start_server=True, server_args=[])
     recorder = _SceneRecorder(forward=server)
     try:
         vis = meshcat.Visualizer(window=recorder)

@@ -74,7 +74,7 @@ def kinetic_energy(robot, data, q, v):
 
 
 def test_aba_equals_crba_inverse_times_tau_minus_bias(robot):
-    """ABA(q, v, τ) = M(q)⁻¹ (τ − h(q, v)); M from CRBA and h = RNEA(q, v, 0), armature in M."""
+    """ABA(q, v, τ) = M(q)⁻¹ (τ − h(q, v)), M from CRBA (armature in it), h = RNEA(q, v, 0)."""
     model, data = robot.model, robot.model.createData()
     assert np.all(np.asarray(model.armature) > 0)
     for q, v, tau in random_states(robot, N_RANDOM, seed=1):
@@ -179,7 +179,8 @@ def test_pen_jacobian_matches_finite_differences(robot):
 def test_zero_pose_heights(robot):
     """All joints zero: flange 0.624 m above the world (fact sheet §2.1), pen tip 0.12 m higher."""
     q = np.zeros(robot.nq)
-    assert np.allclose(frame_pose(robot, q, "crane_x7_gripper_base_link").translation, [0, 0, 0.624], atol=1e-12)
+    flange = frame_pose(robot, q, "crane_x7_gripper_base_link").translation
+    assert np.allclose(flange, [0, 0, 0.624], atol=1e-12)
     assert np.allclose(pen_position(robot, q), [0, 0, 0.744], atol=1e-12)
 
 
@@ -342,12 +343,9 @@ def test_pressing_obeys_the_spring_law(robot, board, F):
     assert np.linalg.norm(plant.contact_force[:2]) < 1e-3 * F
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="stick friction is integrated past its stability limit at substeps=2 for f_n > ~1.5 N "
-    "(h·μ·f_n/(ε·m_t) > 2 with m_t ≈ 0.19 kg): the pen chatters at ~1 mm/s (reported)",
-)
 def test_pressed_pen_comes_to_rest_at_default_substeps(robot, board):
+    """The sticking pen is a damper of slope μ f_n/ε; with ε = 5 mm/s it stays within the
+    explicit substeps' stability limit (h μ f_n/(ε m_t) < 2 for f_n < 7.6 N), so it rests."""
     plant = Plant(robot, board)
     speeds = []
     for _ in range(750):
@@ -364,7 +362,9 @@ def smoothstep(s):
     return s * s * (3 - 2 * s)
 
 
-def press_and_slide(robot, board, substeps=2, q0=None, seconds=1.0, Fn=2.0, speed=0.05, lift_at=None):
+def press_and_slide(
+    robot, board, substeps=2, q0=None, seconds=1.0, Fn=2.0, speed=0.05, lift_at=None
+):
     """Press (F_n ramped up over 0.2 s), then slide along +x at ``speed`` (ramped from 0.3 s).
 
     The driver knows the model: τ = g(q) + friction(v) + Jᵀ F, with the tangential push a
@@ -384,7 +384,9 @@ def press_and_slide(robot, board, substeps=2, q0=None, seconds=1.0, Fn=2.0, spee
         if lift_at is not None and t >= lift_at:
             F = np.array([-kv * w[0], -kv * w[1], 1.0])
         plant.step(plant.gravity() + robot.friction_torque(plant.v) + J.T @ F)
-        rows.append((plant.t, *plant.pen_position, *plant.contact_force, plant.normal_force, *(J @ plant.v)))
+        rows.append(
+            (plant.t, *plant.pen_position, *plant.contact_force, plant.normal_force, *(J @ plant.v))
+        )
     return plant, np.array(rows)
 
 
@@ -394,11 +396,14 @@ def test_sliding_friction_ratio_and_ink_trace(robot, board):
     plant, rows = press_and_slide(robot, board, q0=q0, seconds=1.2, lift_at=1.0)
     pen, force, fn, w = rows[:, 1:4], rows[:, 4:7], rows[:, 7], rows[:, 8:11]
     tangential = np.hypot(w[:, 0], w[:, 1])
-    sliding = (tangential > 20 * board.friction_smoothing) & (fn > 0.5)
+    sliding = (tangential > 5 * board.friction_smoothing) & (fn > 0.5)
     assert sliding.sum() > 200
-    # smooth Coulomb: |F_t| / F_n = μ v / sqrt(v² + ε²) → μ for v ≫ ε
+    # smooth Coulomb: |F_t| / F_n = μ v / sqrt(v² + ε²) → μ for v ≫ ε (0.98 μ at v = 5 ε)
     ratio = np.hypot(force[sliding, 0], force[sliding, 1]) / fn[sliding]
-    assert np.allclose(ratio, board.friction, rtol=2e-3)
+    v = tangential[sliding]
+    expected = board.friction * v / np.sqrt(v**2 + board.friction_smoothing**2)
+    assert np.allclose(ratio, expected, rtol=2e-2)
+    assert np.all(ratio > 0.97 * board.friction)
     assert np.all(force[sliding, 0] < 0)  # opposes the +x motion
 
     xy, ink = plant.ink_trace()
@@ -411,14 +416,15 @@ def test_sliding_friction_ratio_and_ink_trace(robot, board):
     true_xy = board.to_board(pen_position(robot, plant.q))
     assert np.linalg.norm(xy[-1] - true_xy) < 1e-6  # the linearised tip update vs FK
     assert pen[490, 0] - pen[300, 0] > 0.006  # it did slide along world +x (≈ 1 cm)
-    assert np.linalg.norm(xy[490] - xy[300]) == pytest.approx(np.linalg.norm(pen[490, :2] - pen[300, :2]))
+    moved_world = np.linalg.norm(pen[490, :2] - pen[300, :2])
+    assert np.linalg.norm(xy[490] - xy[300]) == pytest.approx(moved_world)
 
 
 def test_substeps_agree_on_pen_position(robot, board):
     """1 s press-and-slide at substeps 2, 8 and 16: the pen paths agree within 50 µm.
 
-    Measured: |p₂ − p₈| max = (39.7, 9.5, 16.1) µm in x, y, z; |p₈ − p₁₆| = (4.3, 0.002, 0.58)
-    µm. x is a lag in the speed servo's start; y and z come mostly from the stick chatter at
+    Measured: |p₂ − p₈| max = (39.7, 9.5, 16.1) µm in x, y, z; |p₈ − p₁₆| = (4.3, 0.002,
+    0.58) µm. x is a lag in the speed servo's start; y and z come mostly from the stick chatter at
     substeps=2 (see the xfail above). The error shrinks with h: the 8–16 gap is ≥ 5× smaller.
     """
     paths = {ss: press_and_slide(robot, board, substeps=ss)[1][:, 1:4] for ss in (2, 8, 16)}
@@ -543,7 +549,8 @@ def test_unreachable_board(robot):
 
 
 @pytest.mark.parametrize(
-    "kwargs", [{"normal": np.zeros(3)}, {"stiffness": -1.0}, {"stiffness": 0.0}, {"axis_x": [0, 0, 2.0]}]
+    "kwargs",
+    [{"normal": np.zeros(3)}, {"stiffness": -1.0}, {"stiffness": 0.0}, {"axis_x": [0, 0, 2.0]}],
 )
 def test_bad_whiteboard(kwargs):
     with pytest.raises(InvalidInput):

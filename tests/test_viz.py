@@ -68,7 +68,8 @@ def test_static_html_of_a_one_second_trajectory(robot, tmp_path, no_server_no_br
     objects = {c["path"]: c for c in cmds if c["type"] == "set_object"}
     visuals = [p for p in objects if p.startswith("/meshcat/robot/visuals/")]
     assert len(visuals) == 14  # the URDF's visual primitives
-    assert {"/meshcat/board/surface", "/meshcat/board/ink", "/meshcat/board/upper_path"} <= set(objects)
+    board_nodes = {"/meshcat/board/surface", "/meshcat/board/ink", "/meshcat/board/upper_path"}
+    assert board_nodes <= set(objects)
     ink_obj = objects["/meshcat/board/ink"]["object"]
     assert ink_obj["object"]["type"] == "LineSegments"
     assert ink_obj["materials"][0]["color"] == 0x000000

@@ -92,9 +92,11 @@ def solve_ik(
         q[free] = np.clip(q[free] + dq, lo[free], hi[free])
     pin.framesForwardKinematics(model, data, q)
     pos_err = np.linalg.norm(data.oMf[robot.pen_frame_id].translation - target.translation)
-    if pos_err > 1e-4 or not np.all(np.isfinite(q)):
+    rot_err = np.linalg.norm(pin.log3(data.oMf[robot.pen_frame_id].rotation.T @ target.rotation))
+    if pos_err > 1e-4 or rot_err > 1e-3 or not np.all(np.isfinite(q)):
         raise UnreachableBoard(
             f"pen pose at {np.round(position, 4).tolist()} m is not reachable within the joint "
-            f"limits (closest position error {pos_err * 1000:.1f} mm)"
+            f"limits (closest position error {pos_err * 1000:.1f} mm, "
+            f"orientation error {np.degrees(rot_err):.2f} deg)"
         )
     return q

@@ -118,7 +118,11 @@ class RobotModel:
             frames = [f.name for f in self.model.frames]
             raise InvalidInput(f"pen frame {self.pen_frame!r} not in the model; frames are {frames}")
         object.__setattr__(self, "pen_frame_id", self.model.getFrameId(self.pen_frame))
-        self.model.armature = np.array(self.armature)
+        # Own a copy of the Pinocchio model: armature lives in it, and a RobotModel made by
+        # dataclasses.replace(robot, armature=...) must not change the original's.
+        model = pin.Model(self.model)
+        model.armature = np.array(self.armature)
+        object.__setattr__(self, "model", model)
 
     @property
     def nq(self) -> int:

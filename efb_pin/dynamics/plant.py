@@ -28,9 +28,14 @@ class Plant:
         robot: The model (armature, friction, limits, encoders).
         board: The whiteboard the pen tip can touch, or None for free space.
         dt: Control period [s] (the step of :meth:`step`).
-        substeps: Integration substeps per control period. The contact's ω·h must stay well
-            below 2 (semi-implicit Euler): at k = 3000 N/m and ~0.3 kg effective mass,
-            ω ≈ 100 rad/s, so h = 0.5 ms gives ω·h ≈ 0.05; 4 substeps is the default.
+        substeps: Integration substeps per control period (default 2, h = 1 ms). Stability
+            of the explicit parts needs, with the tip's effective masses at the writing pose
+            (0.64 kg along the board normal, 0.19–0.22 kg along it): the wall ω·h =
+            √(3000/0.64)·1e-3 ≈ 0.07 ≪ 2; the wall damper c·h/m = 0.05; the sticking pen
+            (smooth Coulomb slope μ f_n/ε) h μ f_n/(ε m) < 2, i.e. f_n < 7.6 N at
+            ε = 5 mm/s; and the joints' smooth Coulomb slope h F_c/(v_s J) ≤ 0.8 for
+            J ≥ 0.0063 kg·m². Against 8 substeps a press-and-slide run differs by < 50 µm
+            (tests/test_dynamics.py).
         q0: Initial joint angles [rad], (nq,) (default: the robot's reference pose).
         v0: Initial joint velocities [rad/s], (nv,) (default zero).
         seed: Seeds the encoders' zero offsets and any sensor noise.
@@ -180,6 +185,13 @@ class Plant:
             raise SimulationDiverged("non-finite torque command", self.k, {"tau": tau.round(4).tolist()})
         self.tau_applied = tau
         if tau_ext is not None:
+            tau_ext = np.asarray(tau_ext, dtype=float)
+            if tau_ext.shape != (nv,):
+                raise InvalidInput(f"external torque must have shape ({nv},), got {tau_ext.shape}")
+            if not math.isfinite(float(tau_ext.sum())):
+                raise SimulationDiverged(
+                    "non-finite external torque", self.k, {"tau_ext": tau_ext.round(4).tolist()}
+                )
             tau = tau + tau_ext
         model, data, h = self.model, self.data, self.h
         board, fid = self.board, self.robot.pen_frame_id
@@ -226,7 +238,6 @@ class Plant:
             v = v + h * a
             q = q + h * v
         self._q, self._v = q, v
-        self.k += 1
         if in_contact:
             fb = np.array(fb_sum) / self.substeps
             self.contact_force = fb @ board.frame
@@ -242,6 +253,7 @@ class Plant:
         else:
             self.pen_position = None  # computed on demand, see pen_position property
             self._check(False)
+        self.k += 1
         if board is not None:
             self.inking = self.normal_force > board.ink_threshold
             self.trace_xy.append(self.pen_position)

@@ -32,7 +32,10 @@ class Whiteboard:
     compliance is in the law. c = 30 N·s/m gives a damping ratio of about 0.3–0.5 for the
     0.5–1 kg the arm's inertia presents at the tip, so the pen does not bounce, yet the
     damper force at 5 cm/s of normal speed (1.5 N) stays of the order of the writing force.
-    μ = 0.25 is felt on melamine. Ink is left where f_n exceeds ``ink_threshold``.
+    μ = 0.25 is felt on melamine. The smooth Coulomb law is linear below ε = 5 mm/s (a
+    fifth of the writing speed): a smaller ε makes the sticking pen a stiff damper
+    (slope μ f_n/ε) that the plant's explicit substeps cannot hold still above a few N.
+    Ink is left where f_n exceeds ``ink_threshold``.
 
     Attributes:
         origin: A point of the surface, world frame [m], shape (3,).
@@ -50,9 +53,20 @@ class Whiteboard:
     stiffness: float = 3000.0
     damping: float = 30.0
     friction: float = 0.25
-    friction_smoothing: float = 1e-3
+    friction_smoothing: float = 5e-3
     ink_threshold: float = 0.05
     half_extent: tuple[float, float] = (0.20, 0.15)
+
+    @classmethod
+    def from_summary(cls, summary: dict) -> "Whiteboard":
+        """Rebuild a board from :meth:`summary` (as stored with recordings)."""
+        kw = {k: v for k, v in summary.items() if k in cls.__dataclass_fields__}
+        for k in ("origin", "normal", "axis_x"):
+            if k in kw:
+                kw[k] = np.asarray(kw[k], dtype=float)
+        if "half_extent" in kw:
+            kw["half_extent"] = tuple(kw["half_extent"])
+        return cls(**kw)
     axis_y: np.ndarray = field(init=False)
     #: Rows axis_x, axis_y, normal: world vector -> board axes, shape (3, 3).
     frame: np.ndarray = field(init=False)
@@ -154,4 +168,5 @@ class Whiteboard:
             "friction": self.friction,
             "friction_smoothing": self.friction_smoothing,
             "ink_threshold": self.ink_threshold,
+            "half_extent": list(self.half_extent),
         }

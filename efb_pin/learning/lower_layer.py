@@ -88,6 +88,14 @@ class LowerLayer:
         """Forget the recurrent state (start of a new run); a no-op for the MLP."""
         self._state = None
 
+    def get_state(self) -> Any:
+        """The recurrent state carried between calls (None for the MLP or after reset)."""
+        return self._state
+
+    def set_state(self, state: Any) -> None:
+        """Restore a state from :meth:`get_state` (e.g. to undo a trial pass)."""
+        self._state = state
+
     def normalize_f(self, f: np.ndarray, channels: Sequence[int] | None = None) -> np.ndarray:
         """Follower values (..., 18) (or (..., len(channels))) [physical] to z-scores."""
         return self.normalizer.normalize_f(f, channels)
