@@ -1,0 +1,180 @@
+"""The ``efb-pin`` command line: collect, train, run, demo."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from .errors import EfbPinError
+
+
+def _fresh_dir(path: Path) -> Path:
+    """``path`` if it does not exist or is empty, else the first ``path_2``, ``path_3``..."""
+    if not path.exists() or (path.is_dir() and not any(path.iterdir())):
+        return path
+    i = 2
+    while True:
+        cand = path.with_name(f"{path.name}_{i}")
+        if not cand.exists():
+            return cand
+        i += 1
+
+
+def _cmd_collect(a) -> int:
+    from .collect import collect_demonstrations
+
+    demos = collect_demonstrations(a.char, a.demos, a.seed, out=a.out, overwrite=a.overwrite,
+                                   first_index=a.first_index)
+    print(f"wrote {len(demos)} demonstrations of {a.char!r} to {a.out}")
+    return 0
+
+
+def _cmd_train(a) -> int:
+    from .learning import Recipe, split_demonstrations, train_lower_layer
+    from .recording import load_demonstrations
+
+    demos = load_demonstrations(a.data)
+    train, val = split_demonstrations(demos, a.n_train, a.n_val)
+    res = train_lower_layer(train, val, model=a.model, upper=a.upper, recipe=Recipe(epochs=a.epochs),
+                            seed=a.seed, out_dir=a.out, overwrite=a.overwrite)
+    print(f"best validation loss {res.best_val_loss:.5f} at epoch {res.best_epoch}; checkpoints in {a.out}")
+    return 0
+
+
+def _cmd_run(a) -> int:
+    from .learning import load_lower_layer
+    from .learning.evaluate import evaluate, save_evaluation
+    from .learning.runtime import RunSettings
+    from .recording import load_demonstrations
+    from .study import upper_recording
+
+    lower = load_lower_layer(a.checkpoint, expect_upper=a.upper) if a.upper else load_lower_layer(a.checkpoint)
+    if a.upper_data:
+        ups = [d for d in load_demonstrations(a.upper_data) if d.character == a.char]
+        if not ups:
+            raise EfbPinError(f"{a.upper_data} holds no recording of {a.char!r}")
+        upper = ups[0]
+    else:
+        upper = upper_recording(a.char, a.seed)
+    settings = RunSettings(feedback=not a.no_feedback, feedback_mode=a.feedback_mode,
+                           feedback_gain=a.feedback_gain)
+    ev = evaluate(lower, upper, settings, a.trials, seed=a.seed + 1000, progress=True)
+    info = {"character": a.char, "checkpoint": str(a.checkpoint), "model": lower.kind, "upper_content": lower.upper}
+    paths = save_evaluation(a.out, ev, upper, info, overwrite=a.overwrite)
+    print(json.dumps(ev.summary, indent=2))
+    print("wrote " + ", ".join(str(p) for p in paths))
+    return 0
+
+
+def add_demo_arguments(p: argparse.ArgumentParser) -> None:
+    from .learning.runtime import FEEDBACK_MODES
+
+    p.add_argument("--char", default="4", help="character to write autonomously (default 4)")
+    p.add_argument("--model", default="mlp", choices=["mlp", "lstm"])
+    p.add_argument("--feedback-mode", default="previous", choices=list(FEEDBACK_MODES))
+    p.add_argument("--feedback-gain", type=float, default=1.0)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--trials", type=int, default=5)
+    p.add_argument("--epochs", type=int, default=1000, help="training epochs (the paper: 1000)")
+    p.add_argument("--meshcat", action="store_true", help="show the arm writing in meshcat")
+    p.add_argument("--html", default=None, help="with --meshcat: also save a static HTML file")
+    p.add_argument("--out", default=None, help="output folder (default: a fresh efb_pin_demo/...)")
+
+
+def run_demo(a) -> int:
+    from ._io import write_text_atomic
+    from .evaluation import ink_polylines, save_comparison_png
+    from .study import result_json, run_study
+
+    res, upper = run_study(a.char, a.model, a.feedback_mode, a.feedback_gain, a.seed, a.trials, a.epochs)
+    out = _fresh_dir(Path(a.out) if a.out else Path("efb_pin_demo") / f"{a.char}_{a.model}_seed{a.seed}")
+    out.mkdir(parents=True, exist_ok=True)
+    ref = ink_polylines(upper.pen_xy, upper.ink)
+    for label, ev in (("without_feedback", res.without), ("with_feedback", res.with_feedback)):
+        s = ev.summary["iou_2mm"]
+        save_comparison_png(out / f"{label}.png", ref, ink_polylines(ev.last_run.pen_xy, ev.last_run.ink),
+                            title=f"{a.char} {label.replace('_', ' ')}  IoU {s['mean']:.2f}")
+    write_text_atomic(out / "metrics.json", result_json(res))
+    print(f"\nCharacter {a.char!r}, lower layer {a.model.upper()} trained on 'A', "
+          f"{a.trials} trials, feedback reading {a.feedback_mode!r}:\n")
+    print(res.table())
+    print(f"\nPictures and metrics in {out}/")
+    if a.meshcat:
+        from .dynamics import Whiteboard, load_crane_x7
+        from .viz import show
+
+        run = res.with_feedback.last_run
+        scene = show(load_crane_x7(), run.theta, Whiteboard.from_summary(upper.meta["board"]),
+                     ink_xy=run.pen_xy, ink=run.ink, upper_xy=upper.pen_xy[upper.ink] if upper.ink.any() else None,
+                     html_path=a.html, open_server=True)
+        print(f"meshcat: {scene.url}")
+        if a.html:
+            print(f"static HTML: {scene.html_path}")
+        if sys.stdin.isatty():
+            input("Press Enter to close the meshcat server. ")
+        scene.close()
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from .learning.data import UPPER_CONTENTS
+    from .learning.runtime import FEEDBACK_MODES
+
+    p = argparse.ArgumentParser(prog="efb-pin", description=__doc__)
+    sub = p.add_subparsers(dest="command", required=True)
+
+    c = sub.add_parser("collect", help="record bilateral demonstrations to HDF5")
+    c.add_argument("--char", required=True)
+    c.add_argument("--demos", type=int, default=7)
+    c.add_argument("--seed", type=int, default=0)
+    c.add_argument("--first-index", type=int, default=0)
+    c.add_argument("--out", required=True)
+    c.add_argument("--overwrite", action="store_true")
+    c.set_defaults(func=_cmd_collect)
+
+    t = sub.add_parser("train", help="train a lower layer on demonstrations")
+    t.add_argument("--data", required=True)
+    t.add_argument("--model", default="mlp", choices=["mlp", "lstm"])
+    t.add_argument("--upper", default="theta,dtheta,tau", choices=list(UPPER_CONTENTS))
+    t.add_argument("--epochs", type=int, default=1000)
+    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--n-train", type=int, default=5)
+    t.add_argument("--n-val", type=int, default=2)
+    t.add_argument("--out", required=True)
+    t.add_argument("--overwrite", action="store_true")
+    t.set_defaults(func=_cmd_train)
+
+    r = sub.add_parser("run", help="run a trained lower layer autonomously and evaluate it")
+    r.add_argument("--checkpoint", required=True)
+    r.add_argument("--char", required=True)
+    r.add_argument("--trials", type=int, default=5)
+    r.add_argument("--no-feedback", action="store_true")
+    r.add_argument("--feedback-mode", default="previous", choices=list(FEEDBACK_MODES))
+    r.add_argument("--feedback-gain", type=float, default=1.0)
+    r.add_argument("--upper", default=None, choices=list(UPPER_CONTENTS),
+                   help="expected upper-layer content of the checkpoint")
+    r.add_argument("--upper-data", default=None, help="HDF5 with the upper layer's recording")
+    r.add_argument("--seed", type=int, default=0)
+    r.add_argument("--out", required=True)
+    r.add_argument("--overwrite", action="store_true")
+    r.set_defaults(func=_cmd_run)
+
+    d = sub.add_parser("demo", help="the whole study for one character")
+    add_demo_arguments(d)
+    d.set_defaults(func=run_demo)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except EfbPinError as exc:
+        print(f"efb-pin: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,144 @@
+"""Evaluating autonomous runs the paper's way: IoU of the drawings, angular error, 5 trials.
+
+For each trial the follower runs autonomously (:func:`~efb_pin.learning.runtime.run_autonomous`)
+and is compared with the upper layer's own recording (the bilateral demonstration it
+replays): the IoU of the two inks at a 2 mm pen (the paper's measure) and at a 4 mm pen,
+the symmetric mean distance between the inks [mm], and the angular error — the mean
+squared error over time and the six used joints between the upper layer's angles and the
+response angles [rad²]. (The paper's formula is a plain signed sum under an "MSE" heading;
+we report the MSE, and the signed sum per joint alongside.)
+
+Trials differ by seeded sensor noise (encoder offsets and white angle noise) and a small
+initial-pose perturbation; see :class:`~efb_pin.learning.runtime.RunSettings`.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .._io import write_text_atomic
+from ..evaluation import (
+    angular_error_mse,
+    angular_error_signed_sum,
+    ink_polylines,
+    iou_of_drawings,
+    mean_symmetric_distance,
+    save_comparison_png,
+)
+from ..recording import Demonstration
+from .data import USED_JOINTS
+from .lower_layer import LowerLayer
+from .runtime import AutonomousRun, RunSettings, run_autonomous
+
+METRICS = ("iou_2mm", "iou_4mm", "distance_mm", "angular_mse")
+
+
+def trial_metrics(run: AutonomousRun, upper: Demonstration) -> dict:
+    """Metrics of one autonomous run against the upper layer's recording."""
+    ref = ink_polylines(upper.pen_xy, upper.ink)
+    out = ink_polylines(run.pen_xy, run.ink)
+    n = len(run.theta)
+    used = list(USED_JOINTS)
+    th_up = upper.follower.theta[:n, used]
+    th = run.theta[:, used]
+    dist = mean_symmetric_distance(ref, out) if out else float("inf")
+    return {
+        "seed": run.seed,
+        "iou_2mm": iou_of_drawings(ref, out, 0.002),
+        "iou_4mm": iou_of_drawings(ref, out, 0.004),
+        "distance_mm": 1000.0 * dist,
+        "angular_mse": angular_error_mse(th_up, th),
+        "angular_signed_sum": angular_error_signed_sum(th_up, th).tolist(),
+        "ink_fraction": float(np.mean(run.ink)) if len(run.ink) else 0.0,
+        "diverged": run.diverged,
+    }
+
+
+@dataclass
+class Evaluation:
+    """Per-trial metrics, their mean ± std, and the last trial's run (for pictures)."""
+
+    trials: list[dict]
+    summary: dict
+    last_run: AutonomousRun
+    settings: RunSettings
+
+    def to_dict(self) -> dict:
+        return {"settings": self.settings.to_dict(), "summary": self.summary, "trials": self.trials}
+
+
+def summarize(trials: list[dict]) -> dict:
+    """Mean and (population) std of each metric over trials."""
+    out = {}
+    for m in METRICS:
+        vals = np.array([t[m] for t in trials], dtype=float)
+        out[m] = {"mean": float(np.mean(vals)), "std": float(np.std(vals))}
+    out["n_trials"] = len(trials)
+    out["n_diverged"] = sum(1 for t in trials if t["diverged"])
+    return out
+
+
+def evaluate(
+    lower: LowerLayer,
+    upper: Demonstration,
+    settings: RunSettings = RunSettings(),
+    trials: int = 5,
+    seed: int = 0,
+    progress: bool = False,
+) -> Evaluation:
+    """Run ``trials`` autonomous trials (seeds seed, seed+1, ...) and compute the metrics."""
+    from tqdm.auto import tqdm
+
+    from ..errors import InvalidInput
+
+    if not isinstance(trials, int) or trials < 1:
+        raise InvalidInput(f"trials must be a positive integer, got {trials!r}")
+    rows = []
+    run = None
+    label = "w/ feedback" if settings.feedback else "w/o feedback"
+    for i in tqdm(range(trials), desc=f"{upper.character!r} {label}", disable=not progress):
+        run = run_autonomous(lower, upper, settings, seed=seed + i)
+        rows.append(trial_metrics(run, upper))
+    return Evaluation(rows, summarize(rows), run, settings)
+
+
+def save_evaluation(
+    out_dir: str | Path,
+    ev: Evaluation,
+    upper: Demonstration,
+    info: dict,
+    overwrite: bool = False,
+) -> list[Path]:
+    """Write metrics.json, trials.csv and drawing.png (the paper's style) into ``out_dir``."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    doc = {"info": info} | ev.to_dict()
+    paths = [write_text_atomic(out / "metrics.json", json.dumps(doc, indent=2), overwrite)]
+    buf = io.StringIO()
+    cols = ["seed", *METRICS, "ink_fraction", "diverged"]
+    w = csv.DictWriter(buf, fieldnames=cols, extrasaction="ignore")
+    w.writeheader()
+    for row in ev.trials:
+        w.writerow(row)
+    paths.append(write_text_atomic(out / "trials.csv", buf.getvalue(), overwrite))
+    s = ev.summary
+    title = (
+        f"{upper.character} {'w/' if ev.settings.feedback else 'w/o'} feedback  IoU "
+        f"{s['iou_2mm']['mean']:.2f}±{s['iou_2mm']['std']:.2f}"
+    )
+    paths.append(
+        save_comparison_png(
+            out / "drawing.png",
+            ink_polylines(upper.pen_xy, upper.ink),
+            ink_polylines(ev.last_run.pen_xy, ev.last_run.ink),
+            overwrite=overwrite,
+            title=title,
+        )
+    )
+    return paths

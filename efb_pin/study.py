@@ -1,0 +1,204 @@
+"""The whole study for one character, with a cache: collect, train, run, compare.
+
+Collected demonstrations and trained lower layers are cached in the user's cache folder
+(``$EFB_PIN_CACHE``, else ``$XDG_CACHE_HOME/efb_pin``, else ``~/.cache/efb_pin``), keyed by
+a hash of everything that changes them: the package version, the source code of the
+modules that produce them, the presets and the seeds.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .characters import _check_char
+from .collect import CollectionSetup, collect_demonstrations, record_demonstration
+from .errors import check_choice
+from .recording import Demonstration, load_demonstrations, save_demonstrations
+
+#: Index of the demonstration replayed as the upper layer: never one of the training ones.
+UPPER_INDEX = 100
+
+_PRODUCERS = ("characters.py", "collect.py", "dynamics", "control", "recording.py")
+_TRAINERS = ("learning/data.py", "learning/models.py", "learning/train.py")
+
+
+def cache_dir() -> Path:
+    """The cache folder (created on first use)."""
+    root = os.environ.get("EFB_PIN_CACHE")
+    if root:
+        path = Path(root)
+    else:
+        base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+        path = Path(base) / "efb_pin"
+    path.mkdir(parents=True, exist_ok=True)
+    return path
+
+
+def _source_hash(parts: tuple[str, ...]) -> str:
+    pkg = Path(__file__).resolve().parent
+    h = hashlib.sha256()
+    for part in parts:
+        p = pkg / part
+        files = sorted(p.rglob("*.py")) if p.is_dir() else [p]
+        for f in files:
+            h.update(f.relative_to(pkg).as_posix().encode())
+            h.update(f.read_bytes())
+    h.update((pkg.parent / "urdf" / "crane_x7.urdf").read_bytes())
+    return h.hexdigest()[:16]
+
+
+def _key(*items) -> str:
+    from . import __version__
+
+    text = json.dumps([__version__, *items], sort_keys=True, default=repr)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def _setup_repr(setup: CollectionSetup) -> dict:
+    return {
+        "board": setup.board.summary(),
+        "gains": setup.gains.to_dict(),
+        "style": setup.style.to_dict(),
+        "variation_amount": setup.variation_amount,
+        "substeps": setup.substeps,
+    }
+
+
+def demonstrations(
+    char: str, n_demos: int = 7, seed: int = 0, setup: CollectionSetup = CollectionSetup(),
+    progress: bool = True,
+) -> list[Demonstration]:
+    """The training demonstrations of ``char`` (indices 0..n-1), from the cache if there."""
+    char = _check_char(char)
+    key = _key("demos", char, n_demos, seed, _setup_repr(setup), _source_hash(_PRODUCERS))
+    path = cache_dir() / f"demos_{char}_{key}.h5"
+    if path.exists():
+        return load_demonstrations(path)
+    demos = collect_demonstrations(char, n_demos, seed, setup=setup, progress=progress)
+    save_demonstrations(path, demos, overwrite=True)
+    return demos
+
+
+def upper_recording(
+    char: str, seed: int = 0, setup: CollectionSetup = CollectionSetup()
+) -> Demonstration:
+    """The recording the upper layer replays for ``char``: a bilateral demonstration made
+    in advance (index :data:`UPPER_INDEX`, so never a training demonstration)."""
+    char = _check_char(char)
+    key = _key("upper", char, seed, _setup_repr(setup), _source_hash(_PRODUCERS))
+    path = cache_dir() / f"upper_{char}_{key}.h5"
+    if path.exists():
+        return load_demonstrations(path)[0]
+    demo = record_demonstration(char, seed, UPPER_INDEX, setup)
+    save_demonstrations(path, [demo], overwrite=True)
+    return demo
+
+
+def lower_layer(
+    demos: list[Demonstration],
+    model: str = "mlp",
+    upper: str = "theta,dtheta,tau",
+    epochs: int = 1000,
+    seed: int = 0,
+    progress: bool = True,
+):
+    """A lower layer trained on ``demos`` (5 train / 2 validation), from the cache if there."""
+    from .learning import Recipe, data_hash, load_lower_layer, split_demonstrations, train_lower_layer
+
+    check_choice("model", model, ("mlp", "lstm"))
+    recipe = Recipe(epochs=epochs)
+    key = _key("lower", data_hash(demos), model, upper, recipe.to_dict(), seed, _source_hash(_TRAINERS))
+    run_dir = cache_dir() / f"lower_{model}_{key}"
+    if (run_dir / "best.safetensors").exists() and (run_dir / "last.json").exists():
+        return load_lower_layer(run_dir, expect_model=model, expect_upper=upper), run_dir
+    train, val = split_demonstrations(demos)
+    res = train_lower_layer(
+        train, val, model=model, upper=upper, recipe=recipe, seed=seed, out_dir=run_dir,
+        progress=progress, overwrite=True,
+    )
+    return res.lower_layer(), run_dir
+
+
+@dataclass
+class StudyResult:
+    """Metrics of the study for one character: without and with feedback."""
+
+    char: str
+    model: str
+    without: object
+    with_feedback: object
+    info: dict = field(default_factory=dict)
+
+    def table(self) -> str:
+        rows = [("", "w/o feedback", "w/ feedback")]
+        for name, label, fmt in (
+            ("iou_2mm", "IoU (2 mm pen)", "{:.3f} ± {:.3f}"),
+            ("iou_4mm", "IoU (4 mm pen)", "{:.3f} ± {:.3f}"),
+            ("distance_mm", "ink distance [mm]", "{:.2f} ± {:.2f}"),
+            ("angular_mse", "angular error [rad²]", "{:.2e} ± {:.1e}"),
+        ):
+            a, b = self.without.summary[name], self.with_feedback.summary[name]
+            rows.append((label, fmt.format(a["mean"], a["std"]), fmt.format(b["mean"], b["std"])))
+        w0 = max(len(r[0]) for r in rows)
+        w1 = max(len(r[1]) for r in rows)
+        return "\n".join(f"{r[0]:<{w0}}  {r[1]:<{w1}}  {r[2]}" for r in rows)
+
+
+def run_study(
+    char: str = "4",
+    model: str = "mlp",
+    feedback_mode: str = "previous",
+    feedback_gain: float = 1.0,
+    seed: int = 0,
+    trials: int = 5,
+    epochs: int = 1000,
+    upper_content: str = "theta,dtheta,tau",
+    train_char: str = "A",
+    progress: bool = True,
+) -> tuple[StudyResult, Demonstration]:
+    """Collect 'A' demonstrations, train the lower layer, and run ``char`` autonomously with
+    and without error feedback (``trials`` each)."""
+    from .learning.evaluate import evaluate
+    from .learning.runtime import RunSettings
+
+    char = _check_char(char)
+    demos = demonstrations(train_char, 7, seed, progress=progress)
+    lower, run_dir = lower_layer(demos, model, upper_content, epochs, seed, progress)
+    upper = upper_recording(char, seed)
+    base = RunSettings(feedback=False, feedback_mode=feedback_mode, feedback_gain=feedback_gain)
+    fb = RunSettings(feedback=True, feedback_mode=feedback_mode, feedback_gain=feedback_gain)
+    without = evaluate(lower, upper, base, trials, seed=1000 + seed, progress=progress)
+    withfb = evaluate(lower, upper, fb, trials, seed=1000 + seed, progress=progress)
+    info = {
+        "character": char,
+        "trained_on": train_char,
+        "model": model,
+        "upper_content": upper_content,
+        "epochs": epochs,
+        "seed": seed,
+        "feedback_mode": feedback_mode,
+        "feedback_gain": feedback_gain,
+        "checkpoint": str(run_dir.name),
+        "upper_recording_index": UPPER_INDEX,
+        "n_training_demos": len(demos),
+    }
+    return StudyResult(char, model, without, withfb, info), upper
+
+
+def result_json(res: StudyResult) -> str:
+    """Both evaluations and the study's settings as JSON text."""
+    return json.dumps(
+        {
+            "info": res.info,
+            "without_feedback": res.without.to_dict(),
+            "with_feedback": res.with_feedback.to_dict(),
+        },
+        indent=2,
+        default=lambda o: o.tolist() if isinstance(o, np.ndarray) else repr(o),
+    )
