@@ -146,7 +146,8 @@ def run_floor(robot, n: int, substeps: int, h: float, q0: np.ndarray) -> float:
     for _ in range(2):
         data = model.createData()
         q = np.array(q0, dtype=float)
-        arms.append([data, q, np.zeros(model.nv), np.array(pin.computeGeneralizedGravity(model, data, q))])
+        tau = np.array(pin.computeGeneralizedGravity(model, data, q))
+        arms.append([data, q, np.zeros(model.nv), tau])
     t0 = perf_counter()
     for k in range(n):
         if k % 500 == 0:
@@ -219,12 +220,15 @@ def main(argv=None) -> int:
           f"{len(op) * dt:.1f} s), {sim_time:.2f} s simulated, {n} steps of {dt * 1000:.0f} ms, "
           f"plant substeps {substeps}")
     print(f"  pen down {100 * rec['ink'].mean():.0f} % of steps, mean force when inking "
-          f"{fn[rec['ink']].mean() if rec['ink'].any() else 0.0:.2f} N; set-up (plan, IK) {t_build:.3f} s, not timed")
+          f"{fn[rec['ink']].mean() if rec['ink'].any() else 0.0:.2f} N; "
+          f"set-up (plan, IK) {t_build:.3f} s, not timed")
     print(f"wall, bilateral loop    {wall:8.3f} s  ({1e6 * wall / n:.1f} us/step; best of "
           f"{args.repeat}: {', '.join(f'{x:.3f}' for x in walls)})")
     print(f"wall, ABA floor loop    {floor:8.3f} s  (2 arms x {substeps} substeps x {n} steps, "
-          f"{1e6 * floor / (2 * substeps * n):.1f} us/ABA+Euler; {', '.join(f'{x:.3f}' for x in floors)})")
-    print(f"record_demonstration({args.char!r}) whole: {len(demo) * dt:.2f} s simulated in {t_rec:.3f} s "
+          f"{1e6 * floor / (2 * substeps * n):.1f} us/ABA+Euler; "
+          f"{', '.join(f'{x:.3f}' for x in floors)})")
+    print(f"record_demonstration({args.char!r}) whole: {len(demo) * dt:.2f} s simulated "
+          f"in {t_rec:.3f} s "
           f"(RTF {len(demo) * dt / t_rec:.1f}, set-up and IK included)")
     print(f"real-time factor (loop)       {rtf:7.1f}   target >= {TARGET_RTF:.0f}: "
           f"{'met' if rtf >= TARGET_RTF else 'NOT met'}")

@@ -26,6 +26,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Sequence
 
+import cv2
 import numpy as np
 
 from ._io import check_writable, write_bytes_atomic
@@ -288,8 +289,38 @@ def _paint_capsules(img: np.ndarray, p0: np.ndarray, p1: np.ndarray, radius: flo
     img[v[ok, 1], v[ok, 0]] = True
 
 
+#: Supersampling of the OpenCV rasteriser: OpenCV draws a line of thickness t about t + 1 px
+#: wide, so lines are drawn at 4x and averaged down, which leaves a quarter-pixel excess.
+SUPERSAMPLE = 4
+
+
+def _rasterize_opencv(lines: list[np.ndarray], canvas: Canvas, width_px: float) -> np.ndarray:
+    h, w = canvas.shape
+    s = SUPERSAMPLE
+    big = np.zeros((h * s, w * s), dtype=np.uint8)
+    shift = 4  # OpenCV fixed-point sub-pixel bits
+    scale = s * (1 << shift)
+    thick = max(1, int(round(width_px * s)) - 1)
+    radius = max(0, int(round(width_px * s / 2.0 * (1 << shift))))
+    for p in lines:
+        px = np.round(canvas.to_pixels(p) * scale).astype(np.int32)
+        if len(px) > 1:
+            cv2.polylines(big, [px.reshape(-1, 1, 2)], False, 255, thick, cv2.LINE_8, shift)
+        for x, y in px:  # round caps and joins
+            cv2.circle(big, (int(x), int(y)), radius, 255, -1, cv2.LINE_8, shift)
+    img = cv2.resize(big, (w, h), interpolation=cv2.INTER_AREA) >= 128
+    # the pixel under every vertex, so that even a 1 px pen never vanishes
+    v = np.floor(np.concatenate([canvas.to_pixels(p) for p in lines])).astype(np.int64)
+    ok = (v[:, 0] >= 0) & (v[:, 0] < w) & (v[:, 1] >= 0) & (v[:, 1] < h)
+    img[v[ok, 1], v[ok, 0]] = True
+    return img
+
+
 def rasterize(
-    polylines: Polylines, canvas: Canvas, pen_width: float = DEFAULT_PEN_WIDTH
+    polylines: Polylines,
+    canvas: Canvas,
+    pen_width: float = DEFAULT_PEN_WIDTH,
+    method: str = "opencv",
 ) -> np.ndarray:
     """Ink image of a drawing made with a round pen.
 
@@ -301,6 +332,11 @@ def rasterize(
         Board rectangle and resolution; ink outside it is clipped.
     pen_width:
         Pen diameter [m], > 0; at least one pixel is used.
+    method:
+        ``"opencv"`` (default): ``cv2.polylines`` with round caps (``cv2.circle``) drawn at
+        4x and averaged down. ``"exact"``: every pixel whose centre lies within half the
+        pen width of the path (numpy); the two agree to a fraction of a pixel and the
+        tests use one to check the other.
 
     Returns
     -------
@@ -310,12 +346,17 @@ def rasterize(
     """
     if not isinstance(canvas, Canvas):
         raise InvalidInput(f"canvas must be a Canvas, got {type(canvas).__name__}")
+    if method not in ("opencv", "exact"):
+        raise InvalidInput(f"method={method!r}; choose 'opencv' or 'exact'")
     lines = _polylines(polylines, "polylines")
     width_px = max(1.0, _positive("pen_width", pen_width) * canvas.px_per_m)
+    if not lines:
+        return np.zeros(canvas.shape, dtype=bool)
+    if method == "opencv":
+        return _rasterize_opencv(lines, canvas, width_px)
     img = np.zeros(canvas.shape, dtype=bool)
-    if lines:
-        p0, p1 = _segments([canvas.to_pixels(p) for p in lines])
-        _paint_capsules(img, p0, p1, width_px / 2.0)
+    p0, p1 = _segments([canvas.to_pixels(p) for p in lines])
+    _paint_capsules(img, p0, p1, width_px / 2.0)
     return img
 
 

@@ -71,7 +71,7 @@ def _steady_amplitude(y: np.ndarray, w: float, t: np.ndarray) -> float:
 
 
 def _sine_response(filt, w: float, n_periods: int = 40, settle: float = 2.0):
-    """Feed sin(w t) (for the low-pass) and return (t, y) after ``settle`` seconds."""
+    """Feed sin(w t) to ``filt``; return (t, y) after ``settle`` seconds."""
     n = int(round((settle + n_periods * 2 * math.pi / w) / DT))
     t = np.arange(n) * DT
     y = np.array([filt(np.array([math.sin(w * tk)]))[0] for tk in t])
@@ -108,7 +108,8 @@ def test_pseudo_derivative_gain_of_a_sinusoid(w):
     keep = t >= 2.0
     amp = _steady_amplitude(y[keep], w, t[keep])
     expected = w * g / math.sqrt(w * w + g * g)
-    print(f"\nPseudoDerivative g={g}, w={w}: amplitude {amp:.4f}, w g/sqrt(w²+g²) = {expected:.4f}")
+    print(f"\nPseudoDerivative g={g}, w={w}: amplitude {amp:.4f}, "
+          f"w g/sqrt(w²+g²) = {expected:.4f}")
     assert amp == pytest.approx(expected, rel=0.02)
 
 
@@ -139,7 +140,8 @@ def _dob_step(robot, joint: int, d: float, exact_velocity: bool, after: float):
         ctrl.sense(plant.measure())
         est.append(ctrl.dob.estimate[joint])
         defl.append(plant.q[joint] - q0[joint])
-        plant.step(ctrl.command(target, zero, zero, force_scale=0.0), tau_ext=ext if k >= n0 else None)
+        tau = ctrl.command(target, zero, zero, force_scale=0.0)
+        plant.step(tau, tau_ext=ext if k >= n0 else None)
     est = np.array(est)
     # Sample n0 was sensed before the step acted: it is the baseline (the gravity torque).
     return (est[n0:] - est[n0]) / (-d), np.abs(np.array(defl[n0:])).max()
@@ -205,30 +207,36 @@ def test_dob_step_response_with_pseudo_derivative(robot, joint, d):
     assert np.all(np.abs(late - 1.0) < 0.2)  # J2's slow ripple: measured 0.87..1.05
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="J1–J3 inertial coupling (M_13 ≈ M_33 ≈ 0.03 kg·m²) with the J3 lock gains "
-    "(961, 66) and the pseudo-derivative at g = 15/20 rad/s is unstable without joint "
-    "friction; the modelled friction is what keeps it still (see the report).",
-)
-def test_j1_j3_mode_without_friction(robot):
-    """Hold the writing pose with friction off and nudge J1 for 20 ms: the arm should come
-    back to rest. It does with the true velocity in the loop and with friction on; with the
-    pseudo-derivative and no friction J1/J3 go into a ~0.2 rad limit cycle."""
-    plant = Plant(robot, None, friction=False, quantize=False, q0=CRANE_X7_WRITING_POSE.copy())
-    ctrl = HybridController(robot, CRANE_X7_RIG, plant.measure())
+def _nudge_without_friction(robot, gains, joint=0):
+    """Hold the writing pose with friction off — in the plant and, consistently, in the
+    observers' model — nudge one joint for 20 ms, and return the last second's
+    peak-to-peak motion of every joint [rad]."""
+    robot = dataclasses.replace(robot, viscous=np.zeros(robot.nv), coulomb=np.zeros(robot.nv))
+    plant = Plant(robot, None, quantize=False, q0=CRANE_X7_WRITING_POSE.copy())
+    ctrl = HybridController(robot, gains, plant.measure())
     target, zero = plant.measure().copy(), np.zeros(robot.nv)
     nudge = np.zeros(robot.nv)
-    nudge[0] = 0.2
+    nudge[joint] = 0.2
     qs = []
     for k in range(int(round(3.0 / DT))):
         ctrl.sense(plant.measure())
         plant.step(ctrl.command(target, zero, zero), tau_ext=nudge if k < 10 else None)
         qs.append(plant.q)
-    late = np.array(qs[-500:])
-    ptp = np.ptp(late[:, [0, 2]], axis=0)
-    print(f"\nno friction, J1 nudged: last 1 s peak-to-peak J1 {ptp[0]:.4f} rad, J3 {ptp[1]:.4f} rad")
-    assert ptp.max() < 1e-3
+    return np.ptp(np.array(qs[-500:]), axis=0)
+
+
+def test_j3_lock_without_friction(robot):
+    """J1, J3 and J7 are nearly parallel at the writing pose and strongly coupled
+    (M_13 ≈ M_33 ≈ 0.03 kg·m²). With the rig's J3 gains (961, 66) as the lock, a nudge on J1
+    grows into a ~0.2 rad J1/J3 limit cycle when no friction damps it; the preset's softer
+    lock (200, 25) stays within a few mrad (measured ~1.5 mrad peak-to-peak without friction;
+    with the modelled friction the arm comes to rest)."""
+    rig_lock = dataclasses.replace(CRANE_X7_RIG, lock_kp=961.0, lock_kd=66.0)
+    ptp_rig = _nudge_without_friction(robot, rig_lock)
+    ptp = _nudge_without_friction(robot, CRANE_X7_RIG)
+    print(f"\nno friction, J1 nudged: rig lock ptp {ptp_rig.max():.4f} rad, preset {ptp.max():.4f} rad")
+    assert ptp_rig[[0, 2]].max() > 0.05
+    assert ptp.max() < 5e-3
 
 
 # ----------------------------------------------------------------------------- RFOB
@@ -243,7 +251,8 @@ def test_rfob_matches_the_wall_torque_when_pressing(robot):
     0.05 N·m and v_s = 0.01 rad/s, but at rest ω̂ is the pseudo-derivative of one-count
     encoder flicker (std ≈ 0.01 rad/s), so that term is noise bounded by ±Fc; gravity at the
     quantised angle adds < 1e-3 N·m. Measured: |mean error| ≤ 0.015 N·m (J3, whose stiff
-    lock loop dithers between counts), per-sample ≤ 0.04 N·m. We allow 0.025 and 0.06.
+    lock loop dithers between counts), per-sample ≤ 0.04 N·m, J2/J4 means within 2.3 %, over
+    encoder seeds 0..7. We allow 0.025, 0.06 and 5 %.
     """
     board = Whiteboard()
     q_start = solve_ik(robot, board.to_world(np.zeros(2), height=0.001), locked=(2,))
@@ -263,7 +272,8 @@ def test_rfob_matches_the_wall_torque_when_pressing(robot):
     err = est + wall
     mean_err, max_err = np.abs(err.mean(axis=0)), np.abs(err).max(axis=0)
     np.set_printoptions(precision=4, suppress=True)
-    print(f"\nRFOB pressing: normal force {fn.mean():.3f} N (min {fn.min():.3f}, max {fn.max():.3f})")
+    print(f"\nRFOB pressing: normal force {fn.mean():.3f} N "
+          f"(min {fn.min():.3f}, max {fn.max():.3f})")
     print(f"  -tau_contact mean {-wall.mean(axis=0)}\n  RFOB mean        {est.mean(axis=0)}")
     print(f"  |mean error| {mean_err}, max |error| {max_err} N·m")
     assert 0.5 < fn.min() and fn.max() < 2.0  # pressing like a writer, never lifting
@@ -271,7 +281,9 @@ def test_rfob_matches_the_wall_torque_when_pressing(robot):
     assert np.all(max_err < 0.06)
     loaded = [1, 3]  # J2, J4 carry the pressing force
     assert np.all(np.abs(wall[:, loaded].mean(axis=0)) > 0.15)
-    np.testing.assert_allclose(est[:, loaded].mean(axis=0), -wall[:, loaded].mean(axis=0), rtol=0.05)
+    np.testing.assert_allclose(
+        est[:, loaded].mean(axis=0), -wall[:, loaded].mean(axis=0), rtol=0.05
+    )
     # The sign convention: τ̂_reac ≈ −τ_contact (torque ON the environment), not +τ_contact.
     assert np.all(np.sign(est[:, loaded].mean(axis=0)) == -np.sign(wall[:, loaded].mean(axis=0)))
     assert np.abs(est - wall)[:, loaded].mean() > 10 * np.abs(err)[:, loaded].mean()
@@ -315,7 +327,8 @@ def test_bilateral_contact_force_sum(demos):
     ratio = float(rms(tl + tf) / rms(tf))
     print(
         f"\ncontact ({m.sum()} samples, mean normal force {fn[m].mean():.3f} N): "
-        f"rms(τ_l + τ_f) = {rms(tl + tf):.4f} N·m, rms(τ_f) = {rms(tf):.4f} N·m, ratio {ratio:.3f}"
+        f"rms(τ_l + τ_f) = {rms(tl + tf):.4f} N·m, rms(τ_f) = {rms(tf):.4f} N·m, "
+        f"ratio {ratio:.3f}"
         f"\n  per joint rms sum {rms(tl + tf, 0).round(4)}, rms τ_f {rms(tf, 0).round(4)}"
     )
     assert m.sum() > 1000
@@ -335,8 +348,9 @@ def test_j3_stays_locked(demos):
     leader 0.0031 rad, follower 0.0018 rad; we allow 0.01 rad."""
     worst = {}
     for c, d in demos.items():
-        worst[c] = (float(np.abs(d.leader.theta[:, 2]).max()), float(np.abs(d.follower.theta[:, 2]).max()))
-    print(f"\nmax |θ_J3| (leader, follower) [rad]: { {c: tuple(round(x, 5) for x in v) for c, v in worst.items()} }")
+        worst[c] = tuple(float(np.abs(arm.theta[:, 2]).max()) for arm in (d.leader, d.follower))
+    text = ", ".join(f"{c}: {v[0]:.5f}, {v[1]:.5f}" for c, v in worst.items())
+    print(f"\nmax |θ_J3| (leader, follower) [rad]: {text}")
     assert max(max(v) for v in worst.values()) < 0.01
 
 
@@ -356,8 +370,10 @@ def test_seven_plans_differ():
     d_dur = min(abs(dur[i] - dur[j]) for i, j in pairs)
     d_size = min(abs(size[i] - size[j]) for i, j in pairs)
     d_pos = min(float(np.linalg.norm(centre[i] - centre[j])) for i, j in pairs)
-    print(f"\nplans: durations {np.round(dur, 3)} s, heights {np.round(np.array(size) * 1e3, 2)} mm")
-    print(f"  smallest pairwise differences: {d_dur:.3f} s, {d_size * 1e3:.2f} mm, {d_pos * 1e3:.2f} mm")
+    print(f"\nplans: durations {np.round(dur, 3)} s, "
+          f"heights {np.round(np.array(size) * 1e3, 2)} mm")
+    print(f"  smallest pairwise differences: {d_dur:.3f} s, {d_size * 1e3:.2f} mm, "
+          f"{d_pos * 1e3:.2f} mm")
     assert d_dur >= 10 * DT
     assert d_size > 1e-4
     assert d_pos > 2e-4
@@ -367,8 +383,8 @@ def test_seven_plans_differ():
 
 @pytest.mark.parametrize("char", ["A", "4", "B"])
 def test_recorded_demo_is_legible(demos, char):
-    """The follower's ink against the intended strokes, 2 mm pen. Measured: A 0.82, 4 0.81,
-    B 0.71."""
+    """The follower's ink against the intended strokes, 2 mm pen. Measured: A 0.82, 4 0.81–0.82,
+    B 0.71–0.73 (over successive plant revisions); we require 0.6."""
     value = _iou(demos[char])
     print(f"\nIoU '{char}' (seed 0, index 0): {value:.3f}")
     assert value >= MIN_IOU

@@ -266,3 +266,18 @@ def test_save_comparison_png_errors(tmp_path):
     with pytest.raises(InvalidInput, match="no point"):
         save_comparison_png(tmp_path / "b.png", [], [])
     assert list(tmp_path.iterdir()) == []
+
+
+def test_opencv_rasteriser_agrees_with_exact_one():
+    """The default OpenCV raster and the exact disk-sweep raster are independent ways to
+    draw the same ink; at 0.25 mm/px and a 2 mm pen they must nearly coincide."""
+    from efb_pin.characters import character_strokes
+    from efb_pin.evaluation import Canvas, iou, rasterize
+
+    strokes = character_strokes("B", 0.06, spacing=0.001)
+    canvas = Canvas.around(strokes)
+    for width in (0.002, 0.004):
+        a = rasterize(strokes, canvas, width, method="opencv")
+        b = rasterize(strokes, canvas, width, method="exact")
+        assert iou(a, b) > 0.95
+        assert abs(int(a.sum()) - int(b.sum())) / b.sum() < 0.05

@@ -38,8 +38,8 @@ class ControlGains:
     cutoff: np.ndarray
     locked_joint: int | None = 2
     locked_angle: float = 0.0
-    lock_kp: float = 961.0
-    lock_kd: float = 66.0
+    lock_kp: float = 200.0
+    lock_kd: float = 25.0
     dt: float = 0.002
     note: str = ""
 
@@ -55,9 +55,14 @@ class ControlGains:
         return d
 
 
-#: The gains of a real CRANE-X7 bilateral rig (fact sheet §10), used unchanged: with the
-#: calibrated armature the simulated arm sees the rig's nominal inertias at the writing pose,
-#: and these gains are stable in simulation. J3's own Kp/Kd (961, 66) hold it locked.
+#: The gains of a real CRANE-X7 bilateral rig (fact sheet §10) for the six used joints,
+#: unchanged: with the calibrated armature the simulated arm sees the rig's nominal inertias
+#: at the writing pose. One change: the J3 lock. The rig's J3 gains (961, 66) applied as a
+#: full-J_n position loop limit-cycle at ~0.2 rad in J1/J3 when no joint friction damps them
+#: (J1, J3 and J7 are nearly parallel at the writing pose and strongly coupled, and the
+#: pseudo-derivative at 20 rad/s lags a 31 rad/s loop); (200, 25) is stable with friction
+#: and leaves a ~1.5 mrad limit cycle without it (tests/test_control.py), while J3 stays
+#: within ~6 mrad of its centre during writing.
 CRANE_X7_RIG = ControlGains(
     name="crane_x7_rig",
     kp=[256, 196, 961, 144, 289, 324, 144],
