@@ -48,8 +48,10 @@ def _cmd_run(a) -> int:
     from .learning.evaluate import evaluate, save_evaluation
     from .learning.runtime import RunSettings
     from .recording import load_demonstrations
+    from .characters import _check_char
     from .study import upper_recording
 
+    _check_char(a.char)
     lower = load_lower_layer(a.checkpoint, expect_upper=a.upper) if a.upper else load_lower_layer(a.checkpoint)
     if a.upper_data:
         ups = [d for d in load_demonstrations(a.upper_data) if d.character == a.char]

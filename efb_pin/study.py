@@ -115,8 +115,16 @@ def lower_layer(
     recipe = Recipe(epochs=epochs)
     key = _key("lower", data_hash(demos), model, upper, recipe.to_dict(), seed, _source_hash(_TRAINERS))
     run_dir = cache_dir() / f"lower_{model}_{key}"
-    if (run_dir / "best.safetensors").exists() and (run_dir / "last.json").exists():
-        return load_lower_layer(run_dir, expect_model=model, expect_upper=upper), run_dir
+    last = run_dir / "last.json"
+    # last.json is also written every 50 epochs during training: only a run that reached
+    # the requested epoch is a finished one (an interrupted run is trained again).
+    if (run_dir / "best.safetensors").exists() and last.exists():
+        try:
+            done = json.loads(last.read_text()).get("epoch") == recipe.epochs
+        except (OSError, ValueError):
+            done = False
+        if done:
+            return load_lower_layer(run_dir, expect_model=model, expect_upper=upper), run_dir
     train, val = split_demonstrations(demos)
     res = train_lower_layer(
         train, val, model=model, upper=upper, recipe=recipe, seed=seed, out_dir=run_dir,

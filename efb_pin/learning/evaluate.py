@@ -43,10 +43,10 @@ def trial_metrics(run: AutonomousRun, upper: Demonstration) -> dict:
     """Metrics of one autonomous run against the upper layer's recording."""
     ref = ink_polylines(upper.pen_xy, upper.ink)
     out = ink_polylines(run.pen_xy, run.ink)
-    n = len(run.theta)
+    n = min(len(run.theta), len(upper))  # a run cut short by divergence is scored as far as it got
     used = list(USED_JOINTS)
     th_up = upper.follower.theta[:n, used]
-    th = run.theta[:, used]
+    th = run.theta[:n, used]
     dist = mean_symmetric_distance(ref, out) if out else float("inf")
     return {
         "seed": run.seed,

@@ -122,7 +122,31 @@ def _full(x6: np.ndarray, fill: float = 0.0) -> np.ndarray:
     return out
 
 
-def run_autonomous(
+def run_autonomous(*args, **kwargs) -> AutonomousRun:
+    """Run the follower autonomously for the length of the upper-layer recording.
+
+    Args:
+        lower: The trained lower layer.
+        upper: The recording the upper layer replays (the follower's states of a bilateral
+            demonstration of the target character, not a training demonstration).
+        settings: Feedback reading, gain, command interpolation, sensor noise.
+        seed: Seeds the trial: encoder offsets, sensor noise, initial-pose perturbation.
+        robot, board, gains: The plant and controller (defaults: those of the recording).
+
+    The network runs on one torch thread during the run (restored afterwards): one-sample
+    calls are fastest that way, and the numbers do not depend on the caller's thread count.
+    """
+    import torch
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        return _run_autonomous(*args, **kwargs)
+    finally:
+        torch.set_num_threads(threads)
+
+
+def _run_autonomous(
     lower: LowerLayer,
     upper: Demonstration,
     settings: RunSettings = RunSettings(),

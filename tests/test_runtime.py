@@ -1,0 +1,596 @@
+"""The hierarchical runtime (efb_pin.learning.runtime) and the paper's evaluation of its runs.
+
+Most tests replay a SHORT prefix of one real bilateral demonstration of 'A' as the upper
+layer and drive the follower with an UNTRAINED network (or a stand-in whose predictions
+are known in closed form): the error-feedback bookkeeping, the call timing and the command
+interpolation do not need a good network. Every expected value is recomputed here from the
+recording itself (its follower's θ, θ̇, τ of J1 J2 J4 J5 J6 J7), not taken from the code
+under test. One slow end-to-end test (``-m slow``) trains an MLP and writes 'A'.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import shutil
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+import torch
+from numpy.testing import assert_allclose, assert_array_equal
+
+from efb_pin import study
+from efb_pin.cli import main
+from efb_pin.collect import record_demonstration
+from efb_pin.errors import CheckpointError, InvalidInput, UnknownCharacter
+from efb_pin.learning import (
+    LowerLayer,
+    Recipe,
+    fit_normalizer,
+    load_lower_layer,
+    make_model,
+    train_lower_layer,
+)
+from efb_pin.learning.evaluate import METRICS, summarize, trial_metrics
+from efb_pin.learning.runtime import RunSettings, run_autonomous
+from efb_pin.recording import ArmRecord, Demonstration
+
+USED = [0, 1, 3, 4, 5, 6]  # J1 J2 J4 J5 J6 J7: J3 is locked
+STRIDE = 10  # 2 ms steps between network calls (20 ms)
+SHORT = 400  # length of the replayed prefix: 0.8 s, 40 network calls
+CHANNELS = {"theta": 6, "theta,dtheta": 12, "theta,dtheta,tau": 18}
+TIGHT = dict(rtol=1e-10, atol=1e-12)  # "the same computation", allowing nothing more
+
+
+# ----------------------------------------------------------------------------- helpers
+
+
+def follower_state(demo: Demonstration) -> np.ndarray:
+    """(T, 18) [θ, θ̇, τ] of the used joints of the recording's follower."""
+    f = demo.follower
+    return np.concatenate([f.theta[:, USED], f.omega[:, USED], f.tau[:, USED]], axis=1)
+
+
+def prefix(demo: Demonstration, T: int) -> Demonstration:
+    """The first T samples of a demonstration."""
+
+    def arm(a: ArmRecord) -> ArmRecord:
+        return ArmRecord(a.theta[:T], a.omega[:T], a.tau[:T], a.tau_ref[:T])
+
+    return dataclasses.replace(
+        demo,
+        leader=arm(demo.leader),
+        follower=arm(demo.follower),
+        board_force=demo.board_force[:T],
+        pen_tip=demo.pen_tip[:T],
+        pen_xy=demo.pen_xy[:T],
+        ink=demo.ink[:T],
+    )
+
+
+def start_command(upper: Demonstration) -> np.ndarray:
+    """What the runtime steers to before its first call: the recording's first follower
+    state with the torque channels zeroed."""
+    c = follower_state(upper)[0].copy()
+    c[12:] = 0.0
+    return c
+
+
+def response_state(run, k: int) -> np.ndarray:
+    return np.concatenate([run.theta[k, USED], run.omega[k, USED], run.tau[k, USED]])
+
+
+def make_demo(seed: int = 0, T: int = 400) -> Demonstration:
+    """Synthetic demonstration: sinusoids plus a little noise on every joint, 2 ms samples
+    (the same recipe as tests/test_learning_models.py)."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(T)[:, None] * 0.002
+    w = 2 * np.pi * np.linspace(0.8, 2.0, 7)[None, :]
+    ph = rng.uniform(0, 2 * np.pi, (1, 7))
+    amp = rng.uniform(0.2, 0.5, (1, 7))
+
+    def arm(scale: float) -> ArmRecord:
+        theta = scale * amp * np.sin(w * t + ph) + 1e-3 * rng.normal(size=(T, 7))
+        omega = scale * amp * w * np.cos(w * t + ph) + 1e-2 * rng.normal(size=(T, 7))
+        tau = scale * 0.3 * np.sin(w * t + ph + 0.5) + 1e-2 * rng.normal(size=(T, 7))
+        return ArmRecord(theta=theta, omega=omega, tau=tau, tau_ref=-tau)
+
+    return Demonstration(
+        character="A",
+        seed=seed,
+        dt=0.002,
+        leader=arm(1.05),
+        follower=arm(1.0),
+        board_force=np.zeros((T, 3)),
+        pen_tip=np.zeros((T, 3)),
+        pen_xy=np.zeros((T, 2)),
+        ink=np.zeros(T, dtype=bool),
+        meta={},
+    )
+
+
+class ShiftLower:
+    """A LowerLayer stand-in with known outputs.
+
+    ``step(f_k, f_upper)`` predicts f̂ = f_upper + ``shift`` on the upper channels (and a
+    large constant on the others, which must never leak into the feedback) and commands
+    ``hold + n · ramp``, where n counts the calls that were not undone: its "recurrent
+    state" is that counter, so ``get_state``/``set_state`` undo a trial pass.
+    """
+
+    kind = "mlp"
+
+    def __init__(self, upper: str, hold: np.ndarray, ramp: np.ndarray, shift: float,
+                 recipe: Recipe | None = None):
+        self.upper = upper
+        self.upper_channels = tuple(range(CHANNELS[upper]))
+        self.hold, self.ramp, self.shift = hold, ramp, shift
+        self.recipe = recipe
+        self.n = 0
+        self.n_step_calls = 0
+
+    def reset(self) -> None:
+        self.n = 0
+
+    def get_state(self):
+        return self.n
+
+    def set_state(self, state) -> None:
+        self.n = state
+
+    def step(self, f_k, f_upper):
+        assert np.shape(f_k) == (18,) and np.shape(f_upper) == (len(self.upper_channels),)
+        self.n += 1
+        self.n_step_calls += 1
+        f_hat = np.full(18, 1e3)
+        f_hat[: len(self.upper_channels)] = np.asarray(f_upper) + self.shift
+        return f_hat, self.hold + self.n * self.ramp
+
+
+# ----------------------------------------------------------------------------- fixtures
+
+
+@pytest.fixture(scope="module", autouse=True)
+def one_torch_thread():
+    """Network calls of one sample are faster and steadier on one thread."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
+@pytest.fixture(scope="module")
+def demo_a() -> Demonstration:
+    return record_demonstration("A", 0, 0)
+
+
+@pytest.fixture(scope="module")
+def upper(demo_a) -> Demonstration:
+    return prefix(demo_a, SHORT)
+
+
+def untrained(kind: str, content: str, demo: Demonstration, seed: int = 0) -> LowerLayer:
+    torch.manual_seed(seed)
+    model = make_model(kind, 18 + CHANNELS[content])
+    return LowerLayer(model, fit_normalizer([demo]), content)
+
+
+@pytest.fixture(scope="module")
+def lowers(demo_a):
+    return {
+        (kind, content): untrained(kind, content, demo_a)
+        for kind in ("mlp", "lstm")
+        for content in ("theta", "theta,dtheta,tau")
+    }
+
+
+@pytest.fixture(scope="module")
+def shift_run_parts(upper):
+    hold = start_command(upper)
+    ramp = np.zeros(18)
+    ramp[:6] = 2e-4  # every used joint moves 0.2 mrad per call: 8 mrad over the prefix
+    return hold, ramp
+
+
+@pytest.fixture(scope="module")
+def mlp_checkpoint(tmp_path_factory):
+    demos = [make_demo(i) for i in range(7)]
+    out = tmp_path_factory.mktemp("ckpt") / "run"
+    train_lower_layer(demos[:5], demos[5:], "mlp", "theta,dtheta,tau", recipe=Recipe(epochs=2),
+                      out_dir=out, progress=False)
+    return out
+
+
+# ----------------------------------------------------------------------------- feedback input
+
+
+def expected_inputs(lower, upper, calls, mode: str, gain: float):
+    """f_upper fed to the network at each call, recomputed from the recording and the
+    predictions recorded in ``calls`` (the MLP is stateless: a first pass is recomputed)."""
+    F = follower_state(upper)
+    ch = slice(0, CHANNELS[lower.upper])
+    T = len(upper)
+    rows = []
+    for i, k in enumerate(calls["k"]):
+        up10 = F[min(k + STRIDE, T - 1), ch]
+        if mode == "two_pass":
+            ref = up10
+            f_ref = lower.step(calls["f_k"][i], up10)[0][ch]
+        else:
+            ref = F[k, ch] if mode == "previous" else F[k + 1, ch]
+            f_ref = calls["f_hat"][i - 1][ch] if i > 0 else ref  # first call: no error yet
+        rows.append((up10, ref, f_ref, up10 + gain * (ref - f_ref)))
+    return [np.array(col) for col in zip(*rows)]
+
+
+@pytest.mark.parametrize("content", ["theta", "theta,dtheta,tau"])
+@pytest.mark.parametrize(
+    "mode,gain",
+    [("previous", 1.0), ("literal", 1.0), ("two_pass", 1.0), ("previous", 0.5),
+     ("literal", 0.5), ("two_pass", 0.5)],
+)
+def test_feedback_input_matches_recomputation(lowers, upper, content, mode, gain):
+    lower = lowers[("mlp", content)]
+    run = run_autonomous(lower, upper, RunSettings(feedback_mode=mode, feedback_gain=gain), seed=3)
+    assert run.diverged is None
+    c = run.calls
+    assert_array_equal(c["k"], np.arange(0, SHORT, STRIDE))
+    for i, k in enumerate(c["k"]):  # the network sees the follower's response at k
+        assert_array_equal(c["f_k"][i], response_state(run, k))
+    up10, ref, f_ref, f_in = expected_inputs(lower, upper, c, mode, gain)
+    assert_array_equal(c["upper_k10"], up10)
+    assert_array_equal(c["upper_ref"], ref)
+    assert_allclose(c["f_hat_ref"], f_ref, **TIGHT)
+    assert_allclose(c["f_upper_in"], f_in, **TIGHT)
+    # the correction is really there, scaled by the gain
+    corr = c["f_upper_in"] - c["upper_k10"]
+    assert_allclose(corr, gain * (ref - f_ref), rtol=1e-9, atol=1e-12)
+    assert np.abs(corr[1:]).min(axis=1).max() > 0
+    if mode != "two_pass":
+        assert_array_equal(c["f_upper_in"][0], up10[0])  # no prediction before the first call
+    # ... and it is what the network got: its prediction from it is the recorded one
+    for i in range(len(c["k"])):
+        assert_allclose(lower.step(c["f_k"][i], c["f_upper_in"][i])[0], c["f_hat"][i], **TIGHT)
+
+
+def test_gain_half_is_half_the_unit_gain_correction(lowers, upper):
+    """Same trial, gain 0.5 vs 1: the first correction (same state, same prediction) halves."""
+    lower = lowers[("mlp", "theta,dtheta,tau")]
+    runs = {g: run_autonomous(lower, upper, RunSettings(feedback_mode="two_pass", feedback_gain=g),
+                              seed=4) for g in (1.0, 0.5)}
+    c1, c5 = runs[1.0].calls, runs[0.5].calls
+    assert_array_equal(c1["f_k"][0], c5["f_k"][0])
+    assert_allclose(c5["f_upper_in"][0] - c5["upper_k10"][0],
+                    0.5 * (c1["f_upper_in"][0] - c1["upper_k10"][0]), rtol=1e-9, atol=1e-12)
+    assert not np.allclose(runs[1.0].theta, runs[0.5].theta)
+
+
+@pytest.mark.parametrize("mode", ["previous", "literal", "two_pass"])
+def test_without_feedback_the_input_is_the_upper_state_ten_steps_ahead(lowers, upper, mode):
+    lower = lowers[("mlp", "theta,dtheta,tau")]
+    run = run_autonomous(lower, upper, RunSettings(feedback=False, feedback_mode=mode), seed=3)
+    F = follower_state(upper)
+    k = run.calls["k"]
+    assert_array_equal(run.calls["f_upper_in"], F[np.minimum(k + STRIDE, SHORT - 1)])
+
+
+@pytest.mark.parametrize("gain", [1.0, 0.5])
+@pytest.mark.parametrize("mode", ["previous", "literal", "two_pass"])
+def test_feedback_formula_with_a_known_predictor(upper, shift_run_parts, mode, gain):
+    """f̂ = input + s: the fed input follows a recursion computed from the recording alone."""
+    hold, ramp = shift_run_parts
+    shift = 0.003
+    lower = ShiftLower("theta,dtheta", hold, ramp, shift)
+    run = run_autonomous(lower, upper, RunSettings(feedback_mode=mode, feedback_gain=gain), seed=1)
+    assert run.diverged is None
+    F = follower_state(upper)[:, :12]
+    x = []
+    for i, k in enumerate(range(0, SHORT, STRIDE)):
+        up10 = F[min(k + STRIDE, SHORT - 1)]
+        if mode == "two_pass":  # first pass predicts up10 + s
+            x.append(up10 - gain * shift)
+        elif i == 0:
+            x.append(up10)
+        else:
+            ref = F[k] if mode == "previous" else F[k + 1]
+            x.append(up10 + gain * (ref - (x[-1] + shift)))
+    assert_allclose(run.calls["f_upper_in"], np.array(x), rtol=1e-12, atol=1e-15)
+    assert run.calls["f_hat_ref"].shape == (SHORT // STRIDE, 12)
+    assert lower.n_step_calls == (2 if mode == "two_pass" else 1) * SHORT // STRIDE
+
+
+# ----------------------------------------------------------------------------- call timing
+
+
+def test_held_calls_every_ten_steps_and_every_step_calls_every_step(lowers, upper):
+    lower = lowers[("mlp", "theta")]
+    held = run_autonomous(lower, upper, RunSettings(upper_refresh="held"), seed=2)
+    assert_array_equal(held.calls["k"], np.arange(0, SHORT, STRIDE))
+    every = run_autonomous(lower, upper, RunSettings(upper_refresh="every_step"), seed=2)
+    assert every.diverged is None
+    c = every.calls
+    assert_array_equal(c["k"], np.arange(SHORT))
+    F = follower_state(upper)[:, :6]
+    assert_array_equal(c["upper_k10"], F[np.minimum(np.arange(SHORT) + STRIDE, SHORT - 1)])
+    # 'previous': the prediction for time k was made ten calls earlier
+    assert_array_equal(c["f_hat_ref"][:STRIDE], c["upper_ref"][:STRIDE])
+    assert_array_equal(c["f_hat_ref"][STRIDE:], c["f_hat"][:-STRIDE, :6])
+    assert_array_equal(c["upper_ref"], F[:SHORT])
+
+
+def test_every_step_with_a_known_predictor(upper, shift_run_parts):
+    hold, ramp = shift_run_parts
+    lower = ShiftLower("theta", hold, ramp, 0.002)
+    run = run_autonomous(lower, upper, RunSettings(upper_refresh="every_step"), seed=0)
+    F = follower_state(upper)[:, :6]
+    x = np.empty((SHORT, 6))
+    for k in range(SHORT):
+        up10 = F[min(k + STRIDE, SHORT - 1)]
+        x[k] = up10 if k < STRIDE else up10 + (F[k] - (x[k - STRIDE] + 0.002))
+    assert_allclose(run.calls["f_upper_in"], x, rtol=1e-12, atol=1e-15)
+    # the command is the prediction of this very call, applied at once
+    assert_allclose(run.command, hold + np.arange(1, SHORT + 1)[:, None] * ramp, rtol=0, atol=1e-13)
+
+
+def test_stride_comes_from_the_training_recipe(upper, shift_run_parts):
+    hold, ramp = shift_run_parts
+    lower = ShiftLower("theta", hold, ramp, 0.0, recipe=Recipe(stride=5))
+    run = run_autonomous(lower, upper, RunSettings(feedback=False), seed=0)
+    k = np.arange(0, SHORT, 5)
+    assert_array_equal(run.calls["k"], k)
+    want = follower_state(upper)[np.minimum(k + 5, SHORT - 1), :6]
+    assert_array_equal(run.calls["f_upper_in"], want)
+
+
+def test_every_step_needs_a_stateless_lower_layer(lowers, upper):
+    with pytest.raises(InvalidInput, match="every_step"):
+        run_autonomous(lowers[("lstm", "theta")], upper, RunSettings(upper_refresh="every_step"))
+
+
+def test_run_settings_are_checked():
+    with pytest.raises(InvalidInput, match="feedback_mode"):
+        RunSettings(feedback_mode="next")
+    with pytest.raises(InvalidInput, match="upper_refresh"):
+        RunSettings(upper_refresh="sometimes")
+    with pytest.raises(InvalidInput, match="feedback_gain"):
+        RunSettings(feedback_gain=float("nan"))
+
+
+# ----------------------------------------------------------------------------- the LSTM's state
+
+
+def test_lstm_two_pass_advances_the_state_once_per_network_step(lowers, upper):
+    lower = lowers[("lstm", "theta,dtheta,tau")]
+    run = run_autonomous(lower, upper, RunSettings(feedback_mode="two_pass"), seed=5)
+    assert run.diverged is None
+    c = run.calls
+    lower.reset()
+    for i in range(len(c["k"])):
+        state = lower.get_state()
+        first, _ = lower.step(c["f_k"][i], c["upper_k10"][i])
+        lower.set_state(state)
+        assert_allclose(c["f_hat_ref"][i], first, **TIGHT)
+        assert_allclose(c["f_upper_in"][i], 2 * c["upper_k10"][i] - first, **TIGHT)
+        assert_allclose(lower.step(c["f_k"][i], c["f_upper_in"][i])[0], c["f_hat"][i], **TIGHT)
+    # the check can tell: letting the first pass advance the state too gives other outputs
+    lower.reset()
+    doubled = []
+    for i in range(len(c["k"])):
+        lower.step(c["f_k"][i], c["upper_k10"][i])
+        doubled.append(lower.step(c["f_k"][i], c["f_upper_in"][i])[0])
+    assert not np.allclose(np.array(doubled)[1:], c["f_hat"][1:], rtol=1e-6, atol=1e-6)
+
+
+def test_lstm_carries_its_state_from_call_to_call(lowers, upper):
+    lower = lowers[("lstm", "theta")]
+    run = run_autonomous(lower, upper, RunSettings(), seed=6)
+    c = run.calls
+    lower.reset()
+    seq = np.array([lower.step(c["f_k"][i], c["f_upper_in"][i])[0] for i in range(len(c["k"]))])
+    assert_allclose(seq, c["f_hat"], **TIGHT)
+    assert_allclose(c["f_hat_ref"][1:], c["f_hat"][:-1, :6], **TIGHT)
+
+
+# ----------------------------------------------------------------------------- the command
+
+
+@pytest.mark.parametrize("mode", ["previous", "two_pass"])
+def test_command_is_interpolated_between_calls(upper, shift_run_parts, mode):
+    """Call i commands l_i = hold + (i+1)·ramp (for time 10i+10); the command moves linearly
+    from l_{i-1} (at 10i) to l_i, i.e. command[k] = hold + (k/10)·ramp at every step. With
+    'two_pass' this also shows the trial pass was undone (else the ramp would be twice as steep)."""
+    hold, ramp = shift_run_parts
+    lower = ShiftLower("theta,dtheta,tau", hold, ramp, 0.0)
+    run = run_autonomous(lower, upper, RunSettings(feedback_mode=mode), seed=0)
+    k = np.arange(SHORT)
+    assert_allclose(run.command, hold + (k / STRIDE)[:, None] * ramp, rtol=0, atol=1e-13)
+    assert_allclose(run.command[0], start_command(upper), rtol=0, atol=0)
+
+
+def test_hold_command_applies_each_prediction_at_once(upper, shift_run_parts):
+    hold, ramp = shift_run_parts
+    lower = ShiftLower("theta,dtheta,tau", hold, ramp, 0.0)
+    run = run_autonomous(lower, upper, RunSettings(command="hold"), seed=0)
+    k = np.arange(SHORT)
+    assert_allclose(run.command, hold + (k // STRIDE + 1)[:, None] * ramp, rtol=0, atol=1e-13)
+
+
+def test_command_interpolates_the_networks_leader_predictions(lowers, upper):
+    lower = lowers[("mlp", "theta,dtheta,tau")]
+    run = run_autonomous(lower, upper, RunSettings(), seed=8)
+    c = run.calls
+    l_hat = [start_command(upper)] + [lower.step(c["f_k"][i], c["f_upper_in"][i])[1]
+                                      for i in range(len(c["k"]))]
+    for k in range(SHORT):
+        i, w = divmod(k, STRIDE)
+        want = (1 - w / STRIDE) * l_hat[i] + (w / STRIDE) * l_hat[i + 1]
+        assert_allclose(run.command[k], want, **TIGHT)
+
+
+# ----------------------------------------------------------------------------- determinism
+
+
+def test_same_seed_same_trial_other_seed_other_trial(lowers, upper):
+    lower = lowers[("mlp", "theta,dtheta,tau")]
+    a = run_autonomous(lower, upper, RunSettings(), seed=11)
+    b = run_autonomous(lower, upper, RunSettings(), seed=11)
+    c = run_autonomous(lower, upper, RunSettings(), seed=12)
+    assert_array_equal(a.theta, b.theta)
+    assert_array_equal(a.command, b.command)
+    assert not np.array_equal(a.theta, c.theta)
+    assert (a.seed, c.seed) == (11, 12) and a.settings == RunSettings()
+
+
+# ----------------------------------------------------------------------------- evaluation
+
+
+def replay_of(demo: Demonstration, n: int | None = None, **changes):
+    """An AutonomousRun-like object that drew exactly what the recording drew."""
+    n = len(demo) if n is None else n
+    fields = dict(theta=demo.follower.theta[:n], pen_xy=demo.pen_xy[:n], ink=demo.ink[:n],
+                  seed=5, diverged=None)
+    fields.update(changes)
+    return SimpleNamespace(**fields)
+
+
+def test_metrics_of_the_upper_recording_against_itself(demo_a):
+    assert demo_a.ink.sum() > 100
+    m = trial_metrics(replay_of(demo_a), demo_a)
+    assert m["iou_2mm"] == 1.0 and m["iou_4mm"] == 1.0
+    # the distance resamples one path and decimates the other (a quarter pixel, 62.5 µm)
+    assert m["distance_mm"] == pytest.approx(0.0, abs=0.01)
+    assert m["angular_mse"] == 0.0
+    assert m["angular_signed_sum"] == [0.0] * 6
+    assert m["seed"] == 5 and m["diverged"] is None
+    assert m["ink_fraction"] == pytest.approx(demo_a.ink.mean())
+
+
+def test_metrics_of_known_offsets(demo_a):
+    T = len(demo_a)
+    theta = demo_a.follower.theta + 0.01
+    shifted = demo_a.pen_xy + np.array([0.001, 0.0])
+    m = trial_metrics(replay_of(demo_a, theta=theta, pen_xy=shifted), demo_a)
+    assert m["angular_mse"] == pytest.approx(1e-4, rel=1e-9)
+    assert_allclose(m["angular_signed_sum"], [-0.01 * T] * 6, rtol=1e-9)
+    assert 0.0 < m["iou_2mm"] < m["iou_4mm"] < 1.0
+    assert 0.0 < m["distance_mm"] <= 1.0 + 1e-6
+
+
+def test_metrics_of_a_run_cut_short(demo_a):
+    n = len(demo_a) // 3
+    m = trial_metrics(replay_of(demo_a, n, diverged="simulation diverged at step 9"), demo_a)
+    assert m["angular_mse"] == 0.0  # compared over the steps the run lasted
+    assert 0.0 < m["iou_2mm"] < 1.0  # but the drawing misses the rest of the character
+    assert m["diverged"].startswith("simulation diverged")
+
+
+def test_summarize_mean_and_population_std():
+    vals = {"iou_2mm": [1.0, 2.0, 3.0, 4.0], "iou_4mm": [0.5] * 4,
+            "distance_mm": [0.0, 0.0, 2.0, 2.0], "angular_mse": [1e-4, 3e-4, 1e-4, 3e-4]}
+    trials = [{m: vals[m][i] for m in METRICS} | {"diverged": d}
+              for i, d in enumerate([None, None, "boom", None])]
+    s = summarize(trials)
+    assert set(s) == set(METRICS) | {"n_trials", "n_diverged"}
+    assert s["iou_2mm"]["mean"] == 2.5
+    assert s["iou_2mm"]["std"] == pytest.approx(1.25**0.5, rel=1e-15)
+    assert s["iou_4mm"] == {"mean": 0.5, "std": 0.0}
+    assert s["distance_mm"] == {"mean": 1.0, "std": 1.0}
+    assert s["angular_mse"]["mean"] == pytest.approx(2e-4, rel=1e-12)
+    assert s["angular_mse"]["std"] == pytest.approx(1e-4, rel=1e-12)
+    assert (s["n_trials"], s["n_diverged"]) == (4, 1)
+
+
+# ----------------------------------------------------------------------------- checkpoints
+
+
+def test_checkpoint_loads_with_the_right_expectations(mlp_checkpoint):
+    lower = load_lower_layer(mlp_checkpoint, expect_model="mlp", expect_upper="theta,dtheta,tau")
+    assert lower.kind == "mlp" and lower.recipe == Recipe(epochs=2)
+
+
+def test_checkpoint_of_another_kind_or_upper_is_refused(mlp_checkpoint):
+    with pytest.raises(CheckpointError, match="model='mlp'.*expect_model='lstm'"):
+        load_lower_layer(mlp_checkpoint, expect_model="lstm")
+    with pytest.raises(CheckpointError, match="expect_upper='theta'"):
+        load_lower_layer(mlp_checkpoint, expect_upper="theta")
+
+
+@pytest.mark.parametrize("damage", ["truncate", "header", "empty", "sidecar"])
+def test_damaged_checkpoint_is_refused(mlp_checkpoint, tmp_path, damage):
+    run = tmp_path / "run"
+    shutil.copytree(mlp_checkpoint, run)
+    weights = run / "best.safetensors"
+    data = weights.read_bytes()
+    if damage == "truncate":
+        weights.write_bytes(data[: len(data) // 2])
+    elif damage == "header":  # header length field claims more bytes than the file has
+        weights.write_bytes((2**40).to_bytes(8, "little") + data[8:])
+    elif damage == "empty":
+        weights.write_bytes(b"")
+    else:
+        (run / "best.json").write_text(json.dumps({"format": "something else"}))
+    with pytest.raises(CheckpointError):
+        load_lower_layer(run)
+
+
+def test_unknown_character_has_no_upper_recording(tmp_path, monkeypatch):
+    monkeypatch.setenv("EFB_PIN_CACHE", str(tmp_path / "cache"))
+    with pytest.raises(UnknownCharacter, match="'é'"):
+        study.upper_recording("é")
+    assert not (tmp_path / "cache").exists()
+
+
+# ----------------------------------------------------------------------------- CLI
+
+
+def test_cli_run_with_an_unknown_character(mlp_checkpoint, tmp_path, monkeypatch, capsys):
+    monkeypatch.setenv("EFB_PIN_CACHE", str(tmp_path / "cache"))
+    out = tmp_path / "out"
+    code = main(["run", "--checkpoint", str(mlp_checkpoint), "--char", "é", "--out", str(out),
+                 "--trials", "1"])
+    assert code == 2
+    err = capsys.readouterr().err
+    assert "error" in err and "'é'" in err and "supported characters" in err
+    assert not out.exists()
+
+
+def test_cli_run_with_a_wrong_upper_content(mlp_checkpoint, tmp_path, capsys):
+    code = main(["run", "--checkpoint", str(mlp_checkpoint), "--char", "A", "--upper", "theta",
+                 "--out", str(tmp_path / "out")])
+    assert code == 2
+    assert "expect_upper='theta'" in capsys.readouterr().err
+
+
+def test_cli_collect_zero_demonstrations(tmp_path, capsys):
+    out = tmp_path / "demos.h5"
+    assert main(["collect", "--char", "A", "--demos", "0", "--out", str(out)]) == 2
+    assert "n_demos" in capsys.readouterr().err
+    assert not out.exists()
+
+
+# ----------------------------------------------------------------------------- end to end
+
+
+@pytest.mark.slow
+def test_trained_mlp_writes_its_own_character(tmp_path, monkeypatch):
+    """Collect 7 'A' demos, train an MLP 150 epochs, write 'A' from its upper recording: the
+    drawing matches the 'A' recording far better than an unrelated one ('B')."""
+    monkeypatch.setenv("EFB_PIN_CACHE", str(tmp_path / "cache"))
+    demos = study.demonstrations("A", 7, 0, progress=False)
+    assert len(demos) == 7 and all(d.character == "A" for d in demos)
+    lower, run_dir = study.lower_layer(demos, "mlp", epochs=150, progress=False)
+    assert (run_dir / "best.safetensors").is_file() and run_dir.parent == tmp_path / "cache"
+    up_a, up_b = study.upper_recording("A"), study.upper_recording("B")
+    assert up_a.meta["index"] == study.UPPER_INDEX  # never a training demonstration
+    run = run_autonomous(lower, up_a, RunSettings(), seed=1000)
+    assert run.diverged is None and len(run.theta) == len(up_a)
+    own = trial_metrics(run, up_a)
+    n = min(len(run.theta), len(up_b))  # compare the angles over the common duration
+    other = trial_metrics(replay_of(up_b, theta=run.theta[:n], pen_xy=run.pen_xy, ink=run.ink,
+                                    seed=run.seed), up_b)
+    assert own["iou_2mm"] > 0.2
+    assert own["iou_2mm"] > 3 * other["iou_2mm"]
+    assert own["iou_4mm"] > 2 * other["iou_4mm"]
+    assert own["distance_mm"] < other["distance_mm"]
+    assert own["angular_mse"] < 1e-3
