@@ -25,14 +25,14 @@ from efb_pin.study import demonstrations, lower_layer, upper_recording
 CHARS = ("A", "4", "B")
 
 
-def table(results: dict) -> str:
+def table(results: dict, chars=CHARS) -> str:
     lines = [
         "| model | char | feedback | IoU 2 mm | IoU 4 mm | distance [mm] | angular MSE [rad²] | seeds |",
         "|---|---|---|---|---|---|---|---|",
     ]
     for model in sorted({k[0] for k in results}):
         seeds = sorted(k[1] for k in results if k[0] == model)
-        for c in CHARS:
+        for c in chars:
             for fb in ("without", "with"):
                 cells = []
                 for m, fmt in (("iou_2mm", "{:.3f}"), ("iou_4mm", "{:.3f}"), ("distance_mm", "{:.2f}"), ("angular_mse", "{:.2e}")):
@@ -56,11 +56,13 @@ def main() -> None:
     p.add_argument("--epochs", type=int, default=1000)
     p.add_argument("--trials", type=int, default=5)
     p.add_argument("--feedback-mode", default="previous", choices=list(FEEDBACK_MODES))
+    p.add_argument("--upper", default="theta,dtheta,tau", help="upper-layer content")
+    p.add_argument("--chars", nargs="+", default=list(CHARS))
     a = p.parse_args()
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     demos = demonstrations("A", 7, 0, progress=False)
-    uppers = {c: upper_recording(c, 0) for c in CHARS}
+    uppers = {c: upper_recording(c, 0) for c in a.chars}
     results = {}
     for f in out.glob("*_seed*.json"):
         d = json.loads(f.read_text())
@@ -70,23 +72,23 @@ def main() -> None:
             if (model, seed) in results:
                 continue
             t0 = time.perf_counter()
-            lower, run_dir = lower_layer(demos, model, "theta,dtheta,tau", a.epochs, seed, progress=False)
+            lower, run_dir = lower_layer(demos, model, a.upper, a.epochs, seed, progress=False)
             t_train = time.perf_counter() - t0
             chars = {}
-            for c in CHARS:
+            for c in a.chars:
                 chars[c] = {}
                 for fb in (False, True):
                     s = RunSettings(feedback=fb, feedback_mode=a.feedback_mode)
                     ev = evaluate(lower, uppers[c], s, a.trials, seed=1000)
                     chars[c]["with" if fb else "without"] = ev.to_dict()
-            doc = {"model": model, "seed": seed, "epochs": a.epochs, "train_seconds": t_train,
+            doc = {"model": model, "seed": seed, "epochs": a.epochs, "upper": a.upper, "train_seconds": t_train,
                    "checkpoint": run_dir.name, "feedback_mode": a.feedback_mode, "chars": chars}
             (out / f"{model}_seed{seed}.json").write_text(json.dumps(doc, indent=2))
             results[(model, seed)] = chars
-            (out / "table.md").write_text(table(results) + "\n")
+            (out / "table.md").write_text(table(results, a.chars) + "\n")
             print(f"{model} seed {seed}: trained in {t_train:.0f} s, evaluated in "
                   f"{time.perf_counter() - t0 - t_train:.0f} s", flush=True)
-    print(table(results))
+    print(table(results, a.chars))
 
 
 if __name__ == "__main__":

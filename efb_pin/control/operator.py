@@ -27,7 +27,6 @@ from ..characters import character_strokes, resample_polyline
 from ..dynamics.kinematics import PEN_DOWN
 from ..dynamics.model import RobotModel
 from ..dynamics.whiteboard import Whiteboard
-from ..errors import InvalidInput
 
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 

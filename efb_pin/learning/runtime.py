@@ -155,16 +155,7 @@ def _run_autonomous(
     board: Whiteboard | None = None,
     gains: ControlGains = CRANE_X7_RIG,
 ) -> AutonomousRun:
-    """Run the follower autonomously for the length of the upper-layer recording.
-
-    Args:
-        lower: The trained lower layer.
-        upper: The recording the upper layer replays (the follower's states of a bilateral
-            demonstration of the target character, not a training demonstration).
-        settings: Feedback reading, gain, command interpolation, sensor noise.
-        seed: Seeds the trial: encoder offsets, sensor noise, initial-pose perturbation.
-        robot, board, gains: The plant and controller (defaults: those of the recording).
-    """
+    """The run itself; see :func:`run_autonomous`."""
     from ..errors import SimulationDiverged
 
     if settings.upper_refresh == "every_step" and lower.kind != "mlp":
@@ -222,7 +213,7 @@ def _run_autonomous(
             for key, val in zip(calls, (k, f_k, up10, ref, f_hat_ref, f_in, f_hat)):
                 calls[key].append(val)
             l_prev = l_next if settings.command == "interpolate" else l_hat
-            l_next, k_next = l_hat, k + period
+            l_next = l_hat
             k_call = k
         if settings.command == "interpolate" and period > 1:
             w = (k - k_call) / period
