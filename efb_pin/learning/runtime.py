@@ -186,7 +186,6 @@ def _run_autonomous(
     l_prev = f_up_all[0].copy()  # before the first call, steer to where the recording starts
     l_prev[12:] = 0.0
     l_next = l_prev.copy()
-    k_next = 0
     gain = settings.feedback_gain if settings.feedback else 0.0
     diverged = None
     for k in range(T):
