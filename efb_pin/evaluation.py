@@ -302,15 +302,16 @@ def _rasterize_opencv(lines: list[np.ndarray], canvas: Canvas, width_px: float) 
     scale = s * (1 << shift)
     thick = max(1, int(round(width_px * s)) - 1)
     radius = max(0, int(round(width_px * s / 2.0 * (1 << shift))))
-    for p in lines:
-        px = np.round(canvas.to_pixels(p) * scale).astype(np.int32)
+    pixels = [canvas.to_pixels(p) for p in lines]
+    for pp in pixels:
+        px = np.round(pp * scale).astype(np.int32)
         if len(px) > 1:
             cv2.polylines(big, [px.reshape(-1, 1, 2)], False, 255, thick, cv2.LINE_8, shift)
         for x, y in px:  # round caps and joins
             cv2.circle(big, (int(x), int(y)), radius, 255, -1, cv2.LINE_8, shift)
     img = cv2.resize(big, (w, h), interpolation=cv2.INTER_AREA) >= 128
     # the pixel under every vertex, so that even a 1 px pen never vanishes
-    v = np.floor(np.concatenate([canvas.to_pixels(p) for p in lines])).astype(np.int64)
+    v = np.floor(np.concatenate(pixels)).astype(np.int64)
     ok = (v[:, 0] >= 0) & (v[:, 0] < w) & (v[:, 1] >= 0) & (v[:, 1] < h)
     img[v[ok, 1], v[ok, 0]] = True
     return img

@@ -555,3 +555,19 @@ def test_unreachable_board(robot):
 def test_bad_whiteboard(kwargs):
     with pytest.raises(InvalidInput):
         Whiteboard(**kwargs)
+
+
+def test_contact_force_is_the_board_law_in_world_axes():
+    """The world-frame wrapper and the board-axes law (what the plant uses) are one law:
+    f_n = k δ − c v_n, friction −μ f_n v_t / sqrt(|v_t|² + ε²), checked by hand."""
+    board = Whiteboard()
+    p = board.origin + 0.001 * board.axis_x - 0.002 * board.normal  # 2 mm deep
+    v = 0.03 * board.axis_x + 0.04 * board.axis_y - 0.01 * board.normal
+    F, fn = board.contact_force(p, v)
+    fn_hand = board.stiffness * 0.002 + board.damping * 0.01
+    assert fn == pytest.approx(fn_hand)
+    g = board.friction * fn_hand / np.sqrt(0.03**2 + 0.04**2 + board.friction_smoothing**2)
+    F_hand = fn_hand * board.normal - g * (0.03 * board.axis_x + 0.04 * board.axis_y)
+    assert np.allclose(F, F_hand, rtol=1e-12, atol=1e-12)
+    assert board.contact_law(-1e-4, 0.0, 0.0, 0.0) == (0.0, 0.0, 0.0)  # above the surface
+    assert board.contact_law(1e-3, 0.0, 0.0, 1.0)[2] == 0.0  # the wall never pulls

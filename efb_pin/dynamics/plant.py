@@ -205,7 +205,7 @@ class Plant:
             # with it inside the period: p = p0 + J0 (q - q0). Over 2 ms the joints move by
             # ~1e-3 rad, so the error is ~|dq|^2 * 0.5 m < 1 um; a Jacobian per substep would
             # double a substep's cost. B maps joint motion to tip motion along the board's
-            # (x, y, normal) axes, so the contact law below is a few float operations.
+            # (x, y, normal) axes, so the board's contact law works on a few floats.
             q0 = q
             J = pin.computeFrameJacobian(model, data, q, fid, _LWA)[:3]
             p0 = np.array(data.oMf[fid].translation)
@@ -215,7 +215,7 @@ class Plant:
             depth0 = -bn
             # Contact is possible in this period only over the board's area.
             covered = abs(bx) <= board.half_extent[0] and abs(by) <= board.half_extent[1]
-            k_c, c_c, mu, eps2 = board.stiffness, board.damping, board.friction, board.friction_smoothing**2
+            law = board.contact_law
         for _ in range(self.substeps):
             if friction:
                 u = tau - (visc * v + coul * np.tanh(v * inv_vs))
@@ -224,11 +224,8 @@ class Plant:
             if board is not None and covered:
                 depth = depth0 - float(Bn @ (q - q0))
                 if depth > 0.0:
-                    wx, wy, wn = (B @ v).tolist()
-                    fn = k_c * depth - c_c * wn
+                    fx, fy, fn = law(depth, *(B @ v).tolist())
                     if fn > 0.0:
-                        g = mu * fn / math.sqrt(wx * wx + wy * wy + eps2)
-                        fx, fy = -g * wx, -g * wy
                         u = u + np.array((fx, fy, fn)) @ B
                         fb_sum[0] += fx
                         fb_sum[1] += fy

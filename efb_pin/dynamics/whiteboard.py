@@ -136,26 +136,37 @@ class Whiteboard:
             + height * self.normal
         )
 
+    def contact_law(self, depth: float, wx: float, wy: float, wn: float) -> tuple[float, float, float]:
+        """The contact law in board axes, the one home of it (the plant calls it every substep).
+
+        Args:
+            depth: Penetration δ of the tip below the surface [m] (> 0 in contact).
+            wx, wy, wn: Tip velocity along the board's x, y axes and its normal [m/s].
+        Returns:
+            (f_x, f_y, f_n): the board's force on the tip along those axes [N]; all zero when
+            the tip is above the surface or the wall would pull (f_n = k δ − c ẇ_n ≤ 0).
+        """
+        if depth <= 0.0:
+            return 0.0, 0.0, 0.0
+        fn = self.stiffness * depth - self.damping * wn
+        if fn <= 0.0:
+            return 0.0, 0.0, 0.0
+        g = self.friction * fn / math.sqrt(wx * wx + wy * wy + self.friction_smoothing**2)
+        return -g * wx, -g * wy, fn
+
     def contact_force(self, p: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, float]:
-        """Force of the board on the pen tip.
+        """Force of the board on the pen tip (world-frame wrapper of :meth:`contact_law`).
 
         Args:
             p: Pen-tip position, world [m], (3,).  v: its velocity, world [m/s], (3,).
         Returns:
             (F, f_n): the force on the tip, world [N], (3,), and its normal part [N].
         """
-        n = self.normal
-        d = self.origin - p
-        delta = float(d @ n)
-        if delta <= 0.0 or not self.covers(p):
+        if not self.covers(p):
             return np.zeros(3), 0.0
-        vn = float(v @ n)
-        fn = self.stiffness * delta - self.damping * vn
-        if fn <= 0.0:
-            return np.zeros(3), 0.0
-        vt = v - vn * n
-        speed = math.sqrt(float(vt @ vt) + self.friction_smoothing**2)
-        return fn * n - (self.friction * fn / speed) * vt, fn
+        wx, wy, wn = (self.frame @ np.asarray(v, dtype=float)).tolist()
+        f = self.contact_law(self.penetration(p), wx, wy, wn)
+        return np.array(f) @ self.frame, f[2]
 
     def summary(self) -> dict:
         """JSON-safe description."""

@@ -116,9 +116,12 @@ class AutonomousRun:
     extra: dict = field(default_factory=dict)
 
 
+_USED = np.array(USED_JOINTS)
+
+
 def _full(x6: np.ndarray, fill: float = 0.0) -> np.ndarray:
     out = np.full(7, fill)
-    out[list(USED_JOINTS)] = x6
+    out[_USED] = x6
     return out
 
 
@@ -171,7 +174,7 @@ def _run_autonomous(
     T = len(upper)
     rng = np.random.default_rng(seed)
     q0 = np.array(upper.follower.theta[0], dtype=float)
-    q0[list(USED_JOINTS)] += rng.normal(0.0, settings.init_noise, len(USED_JOINTS))
+    q0[_USED] += rng.normal(0.0, settings.init_noise, len(USED_JOINTS))
     q0[2] = 0.0
     plant = Plant(robot, board, dt=gains.dt, q0=q0, seed=int(rng.integers(2**31)),
                   angle_noise=settings.angle_noise)
@@ -192,7 +195,7 @@ def _run_autonomous(
         s = ctrl.sense(plant.measure())
         theta[k], omega[k], tau[k] = s.theta, s.omega, s.tau
         if k % period == 0:
-            f_k = np.concatenate([s.theta[list(USED_JOINTS)], s.omega[list(USED_JOINTS)], s.tau[list(USED_JOINTS)]])
+            f_k = np.concatenate([s.theta[_USED], s.omega[_USED], s.tau[_USED]])
             up10 = f_up_all[min(k + stride, T - 1), ch]
             if settings.feedback_mode == "two_pass":
                 state = lower.get_state()
