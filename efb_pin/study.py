@@ -25,7 +25,6 @@ from .recording import Demonstration, load_demonstrations, save_demonstrations
 UPPER_INDEX = 100
 
 _PRODUCERS = ("characters.py", "collect.py", "dynamics", "control", "recording.py")
-_TRAINERS = ("learning/data.py", "learning/models.py", "learning/train.py")
 
 
 def cache_dir() -> Path:
@@ -86,18 +85,35 @@ def demonstrations(
 
 
 def upper_recording(
-    char: str, seed: int = 0, setup: CollectionSetup = CollectionSetup()
+    char: str, seed: int = 0, setup: CollectionSetup = CollectionSetup(), index: int = UPPER_INDEX
 ) -> Demonstration:
-    """The recording the upper layer replays for ``char``: a bilateral demonstration made
-    in advance (index :data:`UPPER_INDEX`, so never a training demonstration)."""
+    """A recording the upper layer replays for ``char``: a bilateral demonstration made in
+    advance (index :data:`UPPER_INDEX` and up, so never a training demonstration)."""
     char = _check_char(char)
-    key = _key("upper", char, seed, _setup_repr(setup), _source_hash(_PRODUCERS))
-    path = cache_dir() / f"upper_{char}_{key}.h5"
+    key = _key("upper", char, seed, index, _setup_repr(setup), _source_hash(_PRODUCERS))
+    path = cache_dir() / f"upper_{char}_{index}_{key}.h5"
     if path.exists():
         return load_demonstrations(path)[0]
-    demo = record_demonstration(char, seed, UPPER_INDEX, setup)
+    demo = record_demonstration(char, seed, index, setup)
     save_demonstrations(path, [demo], overwrite=True)
     return demo
+
+
+def training_key(
+    demos: list[Demonstration], model: str, upper: str, recipe, seed: int, threads: int | None
+) -> str:
+    """Content address of a trained lower layer: the data (its hash), the settings, the
+    thread count and :data:`~efb_pin.learning.train.TRAINING_VERSION` (not source paths,
+    so that moving code does not orphan hours of training; a golden test pins the algorithm)."""
+    from .learning import data_hash
+    from .learning.train import TRAINING_VERSION
+
+    text = json.dumps(
+        ["lower", TRAINING_VERSION, data_hash(demos), model, upper, recipe.to_dict(), int(seed),
+         threads],
+        sort_keys=True,
+    )
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
 def lower_layer(
@@ -107,13 +123,22 @@ def lower_layer(
     epochs: int = 1000,
     seed: int = 0,
     progress: bool = True,
+    recipe=None,
+    threads: int | None = 1,
 ):
-    """A lower layer trained on ``demos`` (5 train / 2 validation), from the cache if there."""
-    from .learning import Recipe, data_hash, load_lower_layer, split_demonstrations, train_lower_layer
+    """A lower layer trained on ``demos`` (5 train / 2 validation), from the cache if there.
+
+    ``recipe`` defaults to the paper's :class:`~efb_pin.learning.data.Recipe` with
+    ``epochs``; ``threads`` torch threads train it (1 by default: two one-thread trainings
+    side by side use a 2-core machine 1.4x better than one two-thread training).
+    Returns ``(LowerLayer, run folder)``.
+    """
+    from .learning import Recipe, load_lower_layer, split_demonstrations, train_lower_layer
 
     check_choice("model", model, ("mlp", "lstm"))
-    recipe = Recipe(epochs=epochs)
-    key = _key("lower", data_hash(demos), model, upper, recipe.to_dict(), seed, _source_hash(_TRAINERS))
+    if recipe is None:
+        recipe = Recipe(epochs=epochs)
+    key = training_key(demos, model, upper, recipe, seed, threads)
     run_dir = cache_dir() / f"lower_{model}_{key}"
     last = run_dir / "last.json"
     # last.json is also written every 50 epochs during training: only a run that reached
@@ -128,7 +153,7 @@ def lower_layer(
     train, val = split_demonstrations(demos)
     res = train_lower_layer(
         train, val, model=model, upper=upper, recipe=recipe, seed=seed, out_dir=run_dir,
-        progress=progress, overwrite=True,
+        progress=progress, overwrite=True, threads=threads,
     )
     return res.lower_layer(), run_dir
 

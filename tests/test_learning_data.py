@@ -81,7 +81,22 @@ def test_shifted_downsampling_counts_and_values():
     x, y = pairs[3]
     assert x.shape == (60, 18 + 6) and y.shape == (60, 36)
     np.testing.assert_array_equal(x[:, :18], f[3:600:10])
-    np.testing.assert_array_equal(x[:, 18:], f[13:605:10, :6])
+    # the paper's timing (H = R = 10 network steps): the upper input at network step j is
+    # the state at network step 10*(j//10) + 10 of the same shifted sequence, clamped at its
+    # last step (60 here): it changes exactly every 10 steps
+    coarse = f[3::10]
+    for j in range(60):
+        want = coarse[min(10 * (j // 10) + 10, 60), :6]
+        np.testing.assert_array_equal(x[j, 18:], want)
+    changes = np.flatnonzero(np.any(np.diff(x[:, 18:], axis=0) != 0, axis=1)) + 1
+    assert changes.tolist() == [10, 20, 30, 40, 50]
+    # the next-step ablation (H = R = 1) hands over the state one network step ahead
+    xn, _ = coarse_pairs(demo, "theta", Recipe(horizon=1, refresh=1))[3]
+    np.testing.assert_array_equal(xn[:, 18:], f[13:605:10, :6])
+    # sliding (R = 1): ten network steps ahead at every step, clamped at the end
+    xs, _ = coarse_pairs(demo, "theta", Recipe(horizon=10, refresh=1))[3]
+    for j in range(60):
+        np.testing.assert_array_equal(xs[j, 18:], coarse[min(j + 10, 60), :6])
     train, val, _ = build_dataset([demo, make_demo(1)], [make_demo(2)], "theta")
     assert len(train) == 20 and train.seq_len == 60 and len(val) == 10 and val.seq_len == 59
     assert train.lengths.tolist() == [60] * 5 + [59] * 5 + [59] * 10
@@ -117,7 +132,9 @@ def test_lowpass_passes_constants_and_channels_independently():
 
 def test_targets_are_filtered_inputs_raw():
     demo = make_demo(0)
-    (x0, y0), *_ = coarse_pairs(demo, "theta,dtheta,tau", Recipe(filter_mode="causal"))
+    (x0, y0), *_ = coarse_pairs(
+        demo, "theta,dtheta,tau", Recipe(filter_mode="causal", horizon=1, refresh=1)
+    )
     f = arm_state(demo.follower)
     teacher = lowpass(
         np.concatenate([f, arm_state(demo.leader)], axis=1), 20.0, 0.002, zero_phase=False
@@ -155,8 +172,12 @@ def test_statistics_from_training_only():
     # one set of follower statistics for the state and the upper input alike
     train, _, _ = build_dataset(tr, [make_demo(2)], "theta,dtheta,tau")
     np.testing.assert_allclose(train.inputs[..., :18].mean((0, 1)).numpy(), 0, atol=0.05)
-    # the upper input at j is the raw state at j+1, normalised with the same statistics
-    torch.testing.assert_close(train.inputs[0, :-1, 18:], train.inputs[0, 1:, :18], rtol=0, atol=0)
+    # the upper input at j is the raw state at its held target (10, 20, ... here), normalised
+    # with the same statistics as the current state
+    torch.testing.assert_close(train.inputs[0, :10, 18:], train.inputs[0, 10:11, :18].expand(10, 18),
+                               rtol=0, atol=0)
+    torch.testing.assert_close(train.inputs[0, 10:20, 18:], train.inputs[0, 20:21, :18].expand(10, 18),
+                               rtol=0, atol=0)
 
 
 def test_std_floor_and_normalizer_round_trip():
@@ -177,7 +198,9 @@ def test_no_leakage_from_later_raw_data():
     demo = make_demo(0)
     base = coarse_pairs(demo, "theta,dtheta,tau")
     o, j = 4, 20
-    last = o + 10 * (j + 1)  # fine index of the latest raw sample input row j may use
+    # fine index of the latest raw sample input row j may use: its held upper target
+    # (network step 10*(j//10) + 10 = 30), i.e. rows 0..29 share targets up to it
+    last = o + 10 * (10 * (j // 10) + 10)
     f = demo.follower
     tampered = with_follower(
         demo,
@@ -187,11 +210,11 @@ def test_no_leakage_from_later_raw_data():
         leader_theta=demo.leader.theta + 1.0,  # the leader never enters an input
     )
     new = coarse_pairs(tampered, "theta,dtheta,tau")
-    np.testing.assert_array_equal(new[o][0][: j + 1], base[o][0][: j + 1])
-    assert not np.array_equal(new[o][0][j + 1], base[o][0][j + 1])
+    np.testing.assert_array_equal(new[o][0][:30], base[o][0][:30])
+    assert not np.array_equal(new[o][0][30], base[o][0][30])
     # every offset: rows whose upper index is <= last are unchanged
     for oo in range(10):
-        rows = [jj for jj in range(len(base[oo][0])) if oo + 10 * (jj + 1) <= last]
+        rows = [jj for jj in range(len(base[oo][0])) if oo + 10 * (10 * (jj // 10) + 10) <= last]
         np.testing.assert_array_equal(new[oo][0][rows], base[oo][0][rows])
 
 

@@ -11,11 +11,14 @@ Recipe (:class:`Recipe`, the paper's values as defaults):
    (:func:`lowpass`); the network's inputs stay raw.
 2. Down-sampling ×10 with shifted starts: for offset ``o`` in ``0..stride-1`` the coarse
    sequence is ``x_j = fine[o + stride·j]`` (20 ms steps), ``stride`` sequences per demo.
-3. Pairs at coarse step ``j``: input ``[f_j, upper_j]`` with ``f_j`` the raw follower state
-   and ``upper_j`` the chosen channels (:data:`UPPER_CONTENTS`) of the raw follower state at
-   ``j+1`` (``stride`` fine steps ahead, what the upper layer supplies at run time);
-   target ``[f_{j+1}, l_{j+1}]`` from the low-passed data. The last coarse step has no
-   target and is dropped. Nothing later than the raw state at ``j+1`` enters an input.
+3. Pairs at coarse (network) step ``j``: input ``[f_j, upper_j]`` with ``f_j`` the raw
+   follower state and ``upper_j`` the chosen channels (:data:`UPPER_CONTENTS`) of the raw
+   follower state at the upper layer's held target ``min(R·⌊j/R⌋ + H, L)`` of the SAME
+   shifted sequence (H = ``Recipe.horizon``, R = ``Recipe.refresh`` network steps, L its
+   last step; :func:`~efb_pin.hierarchy.upper_layer.held_target_indices`) — exactly what the
+   runtime's replayed upper layer gives at network step ``j`` (the paper: f_upper(k+10),
+   updated every ten steps). Target ``[f_{j+1}, l_{j+1}]`` from the low-passed data. The
+   last coarse step has no target and is dropped.
 4. Sequences are padded to one length by repeating their last row (inputs and targets);
    a mask marks the real steps. Like the paper, training uses the padded steps too (the
    loss is not masked); the mask is kept for anyone who wants a masked metric.
@@ -35,6 +38,7 @@ import numpy as np
 import torch
 
 from ..errors import InvalidInput, check_choice
+from ..hierarchy.upper_layer import UpperTiming, held_target_indices
 from ..recording import ArmRecord, Demonstration
 
 __all__ = [
@@ -97,8 +101,9 @@ class Recipe:
 
     Attributes:
         dt: fine sampling period of the demonstrations [s].
-        stride: down-sampling factor (coarse step = ``stride * dt`` = 20 ms); also how
-            far ahead (in fine steps) the upper-layer input looks.
+        stride: down-sampling factor (coarse = network step = ``stride * dt`` = 20 ms).
+        horizon: H, how many network steps ahead the upper layer's target lies (paper: 10).
+        refresh: R, network steps between renewals of that target (paper: 10; 1 = sliding).
         cutoff: low-pass cut-off applied to the teacher data [rad/s].
         noise_var: variance of the Gaussian noise added to the normalised inputs.
         lr: Adam learning rate.
@@ -109,6 +114,8 @@ class Recipe:
 
     dt: float = 0.002
     stride: int = 10
+    horizon: int = 10
+    refresh: int = 10
     cutoff: float = 20.0
     noise_var: float = 0.01
     lr: float = 1e-4
@@ -124,7 +131,7 @@ class Recipe:
                 need = "a finite number >= 0" if name == "noise_var" else "a positive finite number"
                 raise InvalidInput(f"Recipe.{name}={v!r} must be {need}")
             object.__setattr__(self, name, float(v))
-        for name in ("stride", "batch_size", "epochs"):
+        for name in ("stride", "horizon", "refresh", "batch_size", "epochs"):
             v = getattr(self, name)
             if not isinstance(v, (int, np.integer)) or isinstance(v, bool) or v < 1:
                 raise InvalidInput(f"Recipe.{name}={v!r} must be an int >= 1")
@@ -136,6 +143,11 @@ class Recipe:
                 f"Recipe.cutoff={self.cutoff} rad/s must be below the Nyquist frequency "
                 f"pi/dt={nyquist:.1f} rad/s"
             )
+
+    @property
+    def timing(self) -> UpperTiming:
+        """The upper-layer timing (H, R) the training pairs are built with."""
+        return UpperTiming(self.horizon, self.refresh)
 
     def to_dict(self) -> dict:
         """JSON-safe dict of the fields."""
@@ -224,8 +236,9 @@ def coarse_pairs(
 
     Element ``o`` (offset ``o`` in ``0..stride-1``) is ``(inputs, targets)``:
 
-    * ``inputs`` (L_o, 18 + n_upper): row ``j`` is ``[f(o + s·j), f(o + s·(j+1))[upper]]``
-      from the raw follower state (``s`` = stride);
+    * ``inputs`` (L_o, 18 + n_upper): row ``j`` is ``[f(o + s·j), f(o + s·u_j)[upper]]``
+      from the raw follower state (``s`` = stride), ``u_j = min(R·⌊j/R⌋ + H, L_o)`` the
+      upper layer's held target (H, R from the recipe);
     * ``targets`` (L_o, 36): row ``j`` is ``[f̃, l̃](o + s·(j+1))``, the low-passed follower
       and leader states.
 
@@ -245,7 +258,8 @@ def coarse_pairs(
     for o in range(s):
         idx = np.arange(o, len(demo), s)
         cur, nxt = idx[:-1], idx[1:]
-        inputs = np.concatenate([f_raw[cur], f_raw[nxt][:, ch]], axis=1)
+        up = idx[held_target_indices(len(cur), recipe.timing, len(idx) - 1)]
+        inputs = np.concatenate([f_raw[cur], f_raw[up][:, ch]], axis=1)
         out.append((inputs, teacher[nxt]))
     return out
 
@@ -375,7 +389,7 @@ class SequenceDataset:
     """Padded, normalised training sequences (float32 tensors, no noise added).
 
     Attributes:
-        inputs: (N, L, 18 + n_upper) ``[z(f_j), z(f_{j+1})[upper]]``.
+        inputs: (N, L, 18 + n_upper) ``[z(f_j), z(f_{u_j})[upper]]``, ``u_j`` the held target.
         targets: (N, L, 36) ``[z(f̃_{j+1}), z_l(l̃_{j+1})]``.
         mask: (N, L) bool, True on real (unpadded) steps.
         lengths: (N,) int64 real lengths.

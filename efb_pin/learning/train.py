@@ -48,6 +48,7 @@ __all__ = [
     "CHECKPOINT_FORMAT",
     "CHECKPOINT_VERSION",
     "RUN_FILES",
+    "TRAINING_VERSION",
     "TrainResult",
     "evaluate_loss",
     "load_lower_layer",
@@ -56,7 +57,15 @@ __all__ = [
 ]
 
 CHECKPOINT_FORMAT = "efb_pin.lower_layer"
-CHECKPOINT_VERSION = 1
+CHECKPOINT_VERSION = 2
+"""2: the upper input follows the hierarchy's timing (Recipe.horizon/refresh in network
+steps); version-1 checkpoints were trained on the next-step input and are refused."""
+
+TRAINING_VERSION = "2"
+"""Identity of the training algorithm (data recipe + model + loop) for content-addressed
+stores: a trained lower layer is determined by its data, its settings and this string.
+Bump it whenever a change alters the trained tensors; ``tests/test_golden.py`` pins the
+tensors of a short training so that such a change cannot go unnoticed."""
 RUN_FILES = (
     "best.safetensors",
     "best.json",
@@ -180,16 +189,36 @@ def train_lower_layer(
     out_dir: str | os.PathLike | None = None,
     progress: bool = True,
     overwrite: bool = False,
+    threads: int | None = None,
 ) -> TrainResult:
     """Train a lower layer on ``train_demos``, selecting the epoch by ``val_demos``.
 
     MSE loss over the padded sequences (all steps, like the paper), Adam(``recipe.lr``),
     minibatches of ``recipe.batch_size`` sequences shuffled each epoch, fresh input noise
     of variance ``recipe.noise_var`` each epoch. The MLP is applied per time step, the
-    LSTM over whole sequences from a zero state. Deterministic for a given ``seed`` (and
-    thread count). With ``out_dir``, writes the run files listed in the module docstring;
-    existing ones are refused before training starts unless ``overwrite``.
+    LSTM over whole sequences from a zero state. Deterministic for a given ``seed`` and
+    thread count: ``threads`` (recorded in the sidecar) sets torch's intra-op threads for
+    the training and restores them afterwards; None keeps the caller's setting. With
+    ``out_dir``, writes the run files listed in the module docstring; existing ones are
+    refused before training starts unless ``overwrite``.
     """
+    if threads is not None and (
+        isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) or threads < 1
+    ):
+        raise InvalidInput(f"threads={threads!r} must be an int >= 1 or None")
+    prev_threads = torch.get_num_threads()
+    if threads is not None:
+        torch.set_num_threads(int(threads))
+    try:
+        return _train(
+            train_demos, val_demos, model, upper, recipe, seed, out_dir, progress, overwrite
+        )
+    finally:
+        torch.set_num_threads(prev_threads)
+
+
+def _train(train_demos, val_demos, model, upper, recipe, seed, out_dir, progress, overwrite):
+    """The training itself; see :func:`train_lower_layer`."""
     check_choice("model", model, MODEL_KINDS)
     check_choice("upper", upper, UPPER_CONTENTS)
     if not isinstance(recipe, Recipe):
@@ -226,6 +255,9 @@ def train_lower_layer(
         "n_val_demos": len(val_demos),
         "n_train_sequences": len(train),
         "seed": int(seed),
+        "timing": recipe.timing.to_dict(),
+        "torch_threads": torch.get_num_threads(),
+        "training_version": TRAINING_VERSION,
         "efb_pin_version": _package_version(),
         "torch_version": torch.__version__,
     }
