@@ -47,7 +47,7 @@ from efb_pin.learning import (
     train_lower_layer,
 )
 from efb_pin.learning.evaluate import trial_metrics
-from efb_pin.learning.runtime import RunSettings, run_autonomous
+from efb_pin.hierarchy.runtime import RunSettings, run_autonomous
 
 TARGET_MLP_SECONDS = 120.0  # 1000 epochs, 2 cores
 TARGET_BARE_RATIO = 1.5

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from efb_pin.learning.evaluate import evaluate
-from efb_pin.learning.runtime import FEEDBACK_MODES, RunSettings
+from efb_pin.hierarchy.runtime import FEEDBACK_MODES, RunSettings
 from efb_pin.study import demonstrations, lower_layer, upper_recording
 
 CHARS = ("A", "4", "B")

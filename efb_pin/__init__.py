@@ -43,8 +43,8 @@ _LAZY = {
     "Recipe": "efb_pin.learning.data",
     "train_lower_layer": "efb_pin.learning.train",
     "load_lower_layer": "efb_pin.learning.train",
-    "RunSettings": "efb_pin.learning.runtime",
-    "run_autonomous": "efb_pin.learning.runtime",
+    "RunSettings": "efb_pin.hierarchy.runtime",
+    "run_autonomous": "efb_pin.hierarchy.runtime",
     "evaluate": "efb_pin.learning.evaluate",
 }
 

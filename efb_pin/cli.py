@@ -1,4 +1,4 @@
-"""The ``efb-pin`` command line: collect, train, run, demo."""
+"""The ``efb-pin`` command line: collect, train, run, demo, study."""
 
 from __future__ import annotations
 
@@ -37,8 +37,12 @@ def _cmd_train(a) -> int:
 
     demos = load_demonstrations(a.data)
     train, val = split_demonstrations(demos, a.n_train, a.n_val)
-    res = train_lower_layer(train, val, model=a.model, upper=a.upper, recipe=Recipe(epochs=a.epochs),
-                            seed=a.seed, out_dir=a.out, overwrite=a.overwrite)
+    from .hierarchy.upper_layer import get_timing
+
+    t = get_timing(a.timing)
+    recipe = Recipe(epochs=a.epochs, horizon=t.horizon, refresh=t.refresh)
+    res = train_lower_layer(train, val, model=a.model, upper=a.upper, recipe=recipe,
+                            seed=a.seed, out_dir=a.out, overwrite=a.overwrite, threads=a.threads)
     print(f"best validation loss {res.best_val_loss:.5f} at epoch {res.best_epoch}; checkpoints in {a.out}")
     return 0
 
@@ -46,7 +50,7 @@ def _cmd_train(a) -> int:
 def _cmd_run(a) -> int:
     from .learning import load_lower_layer
     from .learning.evaluate import evaluate, save_evaluation
-    from .learning.runtime import RunSettings
+    from .hierarchy.runtime import RunSettings
     from .recording import load_demonstrations
     from .characters import _check_char
     from .study import upper_recording
@@ -60,8 +64,14 @@ def _cmd_run(a) -> int:
         upper = ups[0]
     else:
         upper = upper_recording(a.char, a.seed)
+    timing = {}
+    if a.timing:
+        from .hierarchy.upper_layer import get_timing
+
+        t = get_timing(a.timing)
+        timing = {"horizon": t.horizon, "refresh": t.refresh}
     settings = RunSettings(feedback=not a.no_feedback, feedback_mode=a.feedback_mode,
-                           feedback_gain=a.feedback_gain)
+                           feedback_gain=a.feedback_gain, **timing)
     ev = evaluate(lower, upper, settings, a.trials, seed=a.seed + 1000, progress=True)
     info = {"character": a.char, "checkpoint": str(a.checkpoint), "model": lower.kind, "upper_content": lower.upper}
     paths = save_evaluation(a.out, ev, upper, info, overwrite=a.overwrite)
@@ -71,7 +81,7 @@ def _cmd_run(a) -> int:
 
 
 def add_demo_arguments(p: argparse.ArgumentParser) -> None:
-    from .learning.runtime import FEEDBACK_MODES
+    from .hierarchy.runtime import FEEDBACK_MODES
 
     p.add_argument("--char", default="4", help="character to write autonomously (default 4)")
     p.add_argument("--model", default="mlp", choices=["mlp", "lstm"])
@@ -120,9 +130,31 @@ def run_demo(a) -> int:
     return 0
 
 
+def _cmd_study(a) -> int:
+    from .study.runner import dry_run, expand, run
+    from .study.spec import load_spec
+
+    spec = load_spec(a.preset if a.spec is None else None, a.spec)
+    if a.store:
+        import os
+
+        os.environ["EFB_PIN_CACHE"] = str(Path(a.store).resolve())
+    if a.dry_run:
+        print(dry_run(expand(spec)))
+        return 0
+    res = run(spec, a.out, executor=a.executor, workers=a.workers, ray_address=a.ray_address,
+              progress=not a.quiet, train=not a.no_train)
+    t = res["timings"]
+    print(f"study {spec.name!r}: {len(res['docs'])} evaluations, {t['wall_seconds'] / 60:.1f} min; "
+          f"report: {Path(a.out) / 'report.html'}")
+    if res["missing"]:
+        print(f"{len(res['missing'])} evaluations are missing (their trainings are not in the store)")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     from .learning.data import UPPER_CONTENTS
-    from .learning.runtime import FEEDBACK_MODES
+    from .hierarchy.runtime import FEEDBACK_MODES
 
     p = argparse.ArgumentParser(prog="efb-pin", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
@@ -144,6 +176,9 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--n-train", type=int, default=5)
     t.add_argument("--n-val", type=int, default=2)
+    t.add_argument("--timing", default="paper", choices=["paper", "sliding", "next-step"],
+                   help="upper-layer timing the pairs are built with (paper: H = R = 10 network steps)")
+    t.add_argument("--threads", type=int, default=None, help="torch threads (recorded)")
     t.add_argument("--out", required=True)
     t.add_argument("--overwrite", action="store_true")
     t.set_defaults(func=_cmd_train)
@@ -155,6 +190,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--no-feedback", action="store_true")
     r.add_argument("--feedback-mode", default="previous", choices=list(FEEDBACK_MODES))
     r.add_argument("--feedback-gain", type=float, default=1.0)
+    r.add_argument("--timing", default=None, choices=["paper", "sliding", "next-step"],
+                   help="upper-layer timing at run time (default: the network's training timing)")
     r.add_argument("--upper", default=None, choices=list(UPPER_CONTENTS),
                    help="expected upper-layer content of the checkpoint")
     r.add_argument("--upper-data", default=None, help="HDF5 with the upper layer's recording")
@@ -166,6 +203,22 @@ def build_parser() -> argparse.ArgumentParser:
     d = sub.add_parser("demo", help="the whole study for one character")
     add_demo_arguments(d)
     d.set_defaults(func=run_demo)
+
+    st = sub.add_parser("study", help="a whole study (preset or TOML spec): tasks, tables, report")
+    st.add_argument("--preset", default="paper", choices=["paper", "smoke"])
+    st.add_argument("--spec", default=None, help="a TOML study specification (instead of --preset)")
+    st.add_argument("--out", default="study", help="output folder (default: study/)")
+    st.add_argument("--store", default=None,
+                    help="content-addressed store (default: $EFB_PIN_CACHE or the user cache)")
+    st.add_argument("--executor", default="local", choices=["local", "ray"])
+    st.add_argument("--workers", type=int, default=None, help="processes / Ray CPUs (default: all cores)")
+    st.add_argument("--ray-address", default=None, help="an existing Ray cluster (e.g. ray://host:10001)")
+    st.add_argument("--dry-run", action="store_true", help="list the tasks, what is done, and the ETA")
+    st.add_argument("--quiet", action="store_true", help="no progress bars")
+    st.add_argument("--no-train", action="store_true",
+                    help="train nothing: evaluate what the store has trained (e.g. while "
+                    "trainings run elsewhere); the report lists what is missing")
+    st.set_defaults(func=_cmd_study)
     return p
 
 

@@ -12,7 +12,7 @@ def test_every_public_name_resolves():
 
 
 def test_lazy_learning_names_are_the_modules_objects():
-    from efb_pin.learning.runtime import RunSettings, run_autonomous
+    from efb_pin.hierarchy.runtime import RunSettings, run_autonomous
 
     assert efb_pin.RunSettings is RunSettings
     assert efb_pin.run_autonomous is run_autonomous

@@ -1,4 +1,4 @@
-"""The hierarchical runtime (efb_pin.learning.runtime) and the paper's evaluation of its runs.
+"""The hierarchical runtime (efb_pin.hierarchy.runtime) and the paper's evaluation of its runs.
 
 Most tests replay a SHORT prefix of one real bilateral demonstration of 'A' as the upper
 layer and drive the follower with an UNTRAINED network (or a stand-in whose predictions
@@ -25,6 +25,7 @@ from efb_pin.cli import main
 from efb_pin.collect import record_demonstration
 from efb_pin.errors import CheckpointError, InvalidInput, UnknownCharacter
 from efb_pin.learning import (
+    UPPER_CONTENTS,
     LowerLayer,
     Recipe,
     fit_normalizer,
@@ -33,13 +34,14 @@ from efb_pin.learning import (
     train_lower_layer,
 )
 from efb_pin.learning.evaluate import METRICS, summarize, trial_metrics
-from efb_pin.learning.runtime import RunSettings, run_autonomous
+from efb_pin.hierarchy.runtime import RunSettings, run_autonomous
+from efb_pin.hierarchy.upper_layer import ReplayedUpperLayer, UpperTiming
 from efb_pin.recording import ArmRecord, Demonstration
 from synthetic import make_demo
 
 USED = [0, 1, 3, 4, 5, 6]  # J1 J2 J4 J5 J6 J7: J3 is locked
 STRIDE = 10  # 2 ms steps between network calls (20 ms)
-SHORT = 400  # length of the replayed prefix: 0.8 s, 40 network calls
+SHORT = 400  # length of the replayed prefix: 0.8 s, 40 network steps (samples 0, 10, ..., 390)
 CHANNELS = {"theta": 6, "theta,dtheta": 12, "theta,dtheta,tau": 18}
 TIGHT = dict(rtol=1e-10, atol=1e-12)  # "the same computation", allowing nothing more
 
@@ -82,12 +84,10 @@ def response_state(run, k: int) -> np.ndarray:
     return np.concatenate([run.theta[k, USED], run.omega[k, USED], run.tau[k, USED]])
 
 
-
-
 class ShiftLower:
     """A LowerLayer stand-in with known outputs.
 
-    ``step(f_k, f_upper)`` predicts f̂ = f_upper + ``shift`` on the upper channels (and a
+    ``step(f_j, f_upper)`` predicts f̂ = f_upper + ``shift`` on the upper channels (and a
     large constant on the others, which must never leak into the feedback) and commands
     ``hold + n · ramp``, where n counts the calls that were not undone: its "recurrent
     state" is that counter, so ``get_state``/``set_state`` undo a trial pass.
@@ -113,8 +113,8 @@ class ShiftLower:
     def set_state(self, state) -> None:
         self.n = state
 
-    def step(self, f_k, f_upper):
-        assert np.shape(f_k) == (18,) and np.shape(f_upper) == (len(self.upper_channels),)
+    def step(self, f_j, f_upper):
+        assert np.shape(f_j) == (18,) and np.shape(f_upper) == (len(self.upper_channels),)
         self.n += 1
         self.n_step_calls += 1
         f_hat = np.full(18, 1e3)
@@ -176,26 +176,49 @@ def mlp_checkpoint(tmp_path_factory):
     return out
 
 
-# ----------------------------------------------------------------------------- feedback input
+# ----------------------------------------------------------------------------- expected values
 
 
-def expected_inputs(lower, upper, calls, mode: str, gain: float):
-    """f_upper fed to the network at each call, recomputed from the recording and the
-    predictions recorded in ``calls`` (the MLP is stateless: a first pass is recomputed)."""
+def network_steps(T: int, stride: int = STRIDE) -> int:
+    """Network steps of a recording of T samples: samples 0, stride, 2·stride, ..."""
+    return len(range(0, T, stride))
+
+
+def target_sample(j: int, T: int, H: int = 10, R: int = 10, stride: int = STRIDE) -> int:
+    """The 2 ms sample of the upper layer's held target at network step j:
+    network step min(R·⌊j/R⌋ + H, last), last the recording's last network step."""
+    last = network_steps(T, stride) - 1
+    return stride * min(R * (j // R) + H, last)
+
+
+def state_sample(j: int, T: int, stride: int = STRIDE) -> int:
+    """The 2 ms sample of the upper layer's state at network step j (clamped)."""
+    last = network_steps(T, stride) - 1
+    return stride * min(max(j, 0), last)
+
+
+def expected_inputs(lower, upper, calls, mode: str, gain: float, H: int = 10, R: int = 10):
+    """target, reference, prediction and f_in at each call, recomputed from the recording and
+    the predictions recorded in ``calls`` (the MLP is stateless: a first pass is recomputed)."""
     F = follower_state(upper)
     ch = slice(0, CHANNELS[lower.upper])
     T = len(upper)
     rows = []
-    for i, k in enumerate(calls["k"]):
-        up10 = F[min(k + STRIDE, T - 1), ch]
+    for i, j in enumerate(calls["j"]):
+        tgt = F[target_sample(int(j), T, H, R), ch]
+        ref = F[state_sample(int(j) if mode == "previous" else int(j) + 1, T), ch]
         if mode == "two_pass":
-            ref = up10
-            f_ref = lower.step(calls["f_k"][i], up10)[0][ch]
+            pred = lower.step(calls["f_j"][i], tgt)[0][ch]
         else:
-            ref = F[k, ch] if mode == "previous" else F[k + 1, ch]
-            f_ref = calls["f_hat"][i - 1][ch] if i > 0 else ref  # first call: no error yet
-        rows.append((up10, ref, f_ref, up10 + gain * (ref - f_ref)))
+            pred = calls["f_hat"][i - 1][ch] if i > 0 else ref  # first call: no error yet
+        rows.append((tgt, ref, pred, tgt + gain * (ref - pred)))
     return [np.array(col) for col in zip(*rows)]
+
+
+CALL_KEYS = {"j", "k", "f_j", "target", "reference", "prediction", "correction", "f_in", "f_hat"}
+
+
+# ----------------------------------------------------------------------------- feedback input
 
 
 @pytest.mark.parametrize("content", ["theta", "theta,dtheta,tau"])
@@ -208,24 +231,32 @@ def test_feedback_input_matches_recomputation(lowers, upper, content, mode, gain
     lower = lowers[("mlp", content)]
     run = run_autonomous(lower, upper, RunSettings(feedback_mode=mode, feedback_gain=gain), seed=3)
     assert run.diverged is None
+    assert run.length == SHORT and len(run.theta) == SHORT
+    assert run.timing == UpperTiming(10, 10)
     c = run.calls
-    assert_array_equal(c["k"], np.arange(0, SHORT, STRIDE))
+    assert set(c) == CALL_KEYS
+    n = network_steps(SHORT)
+    assert_array_equal(c["j"], np.arange(n))
+    assert_array_equal(c["k"], STRIDE * np.arange(n))
     for i, k in enumerate(c["k"]):  # the network sees the follower's response at k
-        assert_array_equal(c["f_k"][i], response_state(run, k))
-    up10, ref, f_ref, f_in = expected_inputs(lower, upper, c, mode, gain)
-    assert_array_equal(c["upper_k10"], up10)
-    assert_array_equal(c["upper_ref"], ref)
-    assert_allclose(c["f_hat_ref"], f_ref, **TIGHT)
-    assert_allclose(c["f_upper_in"], f_in, **TIGHT)
-    # the correction is really there, scaled by the gain
-    corr = c["f_upper_in"] - c["upper_k10"]
-    assert_allclose(corr, gain * (ref - f_ref), rtol=1e-9, atol=1e-12)
-    assert np.abs(corr[1:]).min(axis=1).max() > 0
-    if mode != "two_pass":
-        assert_array_equal(c["f_upper_in"][0], up10[0])  # no prediction before the first call
+        assert_array_equal(c["f_j"][i], response_state(run, k))
+    tgt, ref, pred, f_in = expected_inputs(lower, upper, c, mode, gain)
+    assert_array_equal(c["target"], tgt)
+    assert_array_equal(c["reference"], ref)
+    assert_allclose(c["prediction"], pred, **TIGHT)
+    assert_allclose(c["f_in"], f_in, **TIGHT)
+    # the correction is really there, scaled by the gain, and it is f_in - target
+    assert_allclose(c["correction"], gain * (ref - pred), rtol=1e-9, atol=1e-12)
+    assert_allclose(c["f_in"] - c["target"], c["correction"], rtol=1e-9, atol=1e-12)
+    assert np.abs(c["correction"][1:]).min(axis=1).max() > 0
+    if mode == "two_pass":  # the first pass gives an error at the very first call
+        assert np.abs(c["correction"][0]).max() > 0
+    else:  # no prediction before the first call: no error
+        assert_array_equal(c["f_in"][0], tgt[0])
+        assert_array_equal(c["correction"][0], np.zeros(CHANNELS[content]))
     # ... and it is what the network got: its prediction from it is the recorded one
-    for i in range(len(c["k"])):
-        assert_allclose(lower.step(c["f_k"][i], c["f_upper_in"][i])[0], c["f_hat"][i], **TIGHT)
+    for i in range(len(c["j"])):
+        assert_allclose(lower.step(c["f_j"][i], c["f_in"][i])[0], c["f_hat"][i], **TIGHT)
 
 
 def test_gain_half_is_half_the_unit_gain_correction(lowers, upper):
@@ -234,19 +265,32 @@ def test_gain_half_is_half_the_unit_gain_correction(lowers, upper):
     runs = {g: run_autonomous(lower, upper, RunSettings(feedback_mode="two_pass", feedback_gain=g),
                               seed=4) for g in (1.0, 0.5)}
     c1, c5 = runs[1.0].calls, runs[0.5].calls
-    assert_array_equal(c1["f_k"][0], c5["f_k"][0])
-    assert_allclose(c5["f_upper_in"][0] - c5["upper_k10"][0],
-                    0.5 * (c1["f_upper_in"][0] - c1["upper_k10"][0]), rtol=1e-9, atol=1e-12)
+    assert_array_equal(c1["f_j"][0], c5["f_j"][0])
+    assert np.abs(c1["correction"][0]).max() > 0
+    assert_allclose(c5["f_in"][0] - c5["target"][0], 0.5 * (c1["f_in"][0] - c1["target"][0]),
+                    rtol=1e-9, atol=1e-12)
     assert not np.allclose(runs[1.0].theta, runs[0.5].theta)
 
 
+@pytest.mark.parametrize("off", [dict(feedback=False), dict(feedback_gain=0.0)])
 @pytest.mark.parametrize("mode", ["previous", "literal", "two_pass"])
-def test_without_feedback_the_input_is_the_upper_state_ten_steps_ahead(lowers, upper, mode):
+def test_without_feedback_the_input_is_the_held_target(lowers, upper, shift_run_parts, mode, off):
     lower = lowers[("mlp", "theta,dtheta,tau")]
-    run = run_autonomous(lower, upper, RunSettings(feedback=False, feedback_mode=mode), seed=3)
+    run = run_autonomous(lower, upper, RunSettings(feedback_mode=mode, **off), seed=3)
     F = follower_state(upper)
-    k = run.calls["k"]
-    assert_array_equal(run.calls["f_upper_in"], F[np.minimum(k + STRIDE, SHORT - 1)])
+    want = F[[target_sample(j, SHORT) for j in range(network_steps(SHORT))]]
+    assert_array_equal(run.calls["f_in"], want)
+    assert_array_equal(run.calls["target"], want)
+    assert_array_equal(run.calls["correction"], np.zeros_like(want))
+    # the reading does not matter then: the same trial as with 'previous'
+    base = run_autonomous(lower, upper, RunSettings(feedback=False), seed=3)
+    assert_array_equal(run.theta, base.theta)
+    # and no trial pass is made, even for 'two_pass'
+    hold, ramp = shift_run_parts
+    shift = ShiftLower("theta", hold, ramp, 0.001)
+    run = run_autonomous(shift, upper, RunSettings(feedback_mode=mode, **off), seed=3)
+    assert shift.n_step_calls == network_steps(SHORT)
+    assert_array_equal(run.calls["f_in"], want[:, :6])
 
 
 @pytest.mark.parametrize("gain", [1.0, 0.5])
@@ -259,76 +303,153 @@ def test_feedback_formula_with_a_known_predictor(upper, shift_run_parts, mode, g
     run = run_autonomous(lower, upper, RunSettings(feedback_mode=mode, feedback_gain=gain), seed=1)
     assert run.diverged is None
     F = follower_state(upper)[:, :12]
+    n = network_steps(SHORT)
     x = []
-    for i, k in enumerate(range(0, SHORT, STRIDE)):
-        up10 = F[min(k + STRIDE, SHORT - 1)]
-        if mode == "two_pass":  # first pass predicts up10 + s
-            x.append(up10 - gain * shift)
-        elif i == 0:
-            x.append(up10)
+    for j in range(n):
+        tgt = F[target_sample(j, SHORT)]
+        if mode == "two_pass":  # the first pass predicts tgt + s for step j+1
+            x.append(tgt + gain * (F[state_sample(j + 1, SHORT)] - (tgt + shift)))
+        elif j == 0:
+            x.append(tgt)
         else:
-            ref = F[k] if mode == "previous" else F[k + 1]
-            x.append(up10 + gain * (ref - (x[-1] + shift)))
-    assert_allclose(run.calls["f_upper_in"], np.array(x), rtol=1e-12, atol=1e-15)
-    assert run.calls["f_hat_ref"].shape == (SHORT // STRIDE, 12)
-    assert lower.n_step_calls == (2 if mode == "two_pass" else 1) * SHORT // STRIDE
+            ref = F[state_sample(j if mode == "previous" else j + 1, SHORT)]
+            x.append(tgt + gain * (ref - (x[-1] + shift)))
+    x = np.array(x)
+    assert_allclose(run.calls["f_in"], x, rtol=1e-12, atol=1e-15)
+    assert run.calls["prediction"].shape == (n, 12)  # the other channels (1e3) never leak
+    if mode != "two_pass":
+        assert_allclose(run.calls["prediction"][1:], x[:-1] + shift, rtol=1e-12, atol=1e-15)
+    assert lower.n_step_calls == (2 if mode == "two_pass" else 1) * n
 
 
-# ----------------------------------------------------------------------------- call timing
+# ----------------------------------------------------------------------------- upper timing
 
 
-def test_held_calls_every_ten_steps_and_every_step_calls_every_step(lowers, upper):
+def test_default_timing_holds_the_target_ten_network_steps(lowers, demo_a):
+    """The paper's f_upper(k+10), updated every ten steps: over 60 network steps the target
+    changes at j = 10, 20, 30, 40, 50 only; each window's target is the recording 10 network
+    steps (100 samples, 200 ms) past the window start; the last window clamps at the end."""
+    T = 600
+    long_upper = prefix(demo_a, T)
+    run = run_autonomous(lowers[("mlp", "theta")], long_upper, RunSettings(), seed=2)
+    assert run.diverged is None
+    assert run.timing == UpperTiming(10, 10) and run.timing.name == "paper"
+    F = follower_state(long_upper)[:, :6]
+    tgt = run.calls["target"]
+    assert len(tgt) == 60
+    changes = [j for j in range(1, 60) if not np.array_equal(tgt[j], tgt[j - 1])]
+    assert changes == [10, 20, 30, 40, 50]
+    for start in range(0, 50, 10):
+        for j in range(start, start + 10):
+            assert_array_equal(tgt[j], F[STRIDE * (start + 10)])
+    for j in range(50, 60):  # 60 is past the end: the last network step (sample 590)
+        assert_array_equal(tgt[j], F[590])
+
+
+def test_replayed_upper_layer_on_a_whole_recording(demo_a):
+    up = ReplayedUpperLayer(demo_a, UPPER_CONTENTS["theta,dtheta,tau"])
+    F = follower_state(demo_a)
+    T = len(demo_a)
+    n = -(-T // STRIDE)  # ceil
+    assert len(up) == n and n == network_steps(T)
+    for j in range(n + 5):
+        assert_array_equal(up.target(j), F[STRIDE * min(10 * (j // 10) + 10, n - 1)])
+        assert_array_equal(up.state(j), F[STRIDE * min(j, n - 1)])
+
+
+@pytest.mark.parametrize("H,R,name", [(10, 1, "sliding"), (1, 1, "next-step")])
+def test_sliding_and_next_step_targets(lowers, upper, H, R, name):
     lower = lowers[("mlp", "theta")]
-    held = run_autonomous(lower, upper, RunSettings(upper_refresh="held"), seed=2)
-    assert_array_equal(held.calls["k"], np.arange(0, SHORT, STRIDE))
-    every = run_autonomous(lower, upper, RunSettings(upper_refresh="every_step"), seed=2)
-    assert every.diverged is None
-    c = every.calls
-    assert_array_equal(c["k"], np.arange(SHORT))
+    run = run_autonomous(lower, upper, RunSettings(horizon=None if H == 10 else H, refresh=R),
+                         seed=2)
+    assert run.diverged is None
+    assert run.timing == UpperTiming(H, R) and run.timing.name == name
+    c = run.calls
+    n = network_steps(SHORT)
+    assert_array_equal(c["k"], STRIDE * np.arange(n))  # still one call per 20 ms
     F = follower_state(upper)[:, :6]
-    assert_array_equal(c["upper_k10"], F[np.minimum(np.arange(SHORT) + STRIDE, SHORT - 1)])
-    # 'previous': the prediction for time k was made ten calls earlier
-    assert_array_equal(c["f_hat_ref"][:STRIDE], c["upper_ref"][:STRIDE])
-    assert_array_equal(c["f_hat_ref"][STRIDE:], c["f_hat"][:-STRIDE, :6])
-    assert_array_equal(c["upper_ref"], F[:SHORT])
+    last = n - 1
+    assert_array_equal(c["target"], F[[STRIDE * min(j + H, last) for j in range(n)]])
+    tgt, ref, pred, f_in = expected_inputs(lower, upper, c, "previous", 1.0, H, R)
+    assert_array_equal(c["target"], tgt)
+    assert_array_equal(c["reference"], F[STRIDE * np.arange(n)])
+    # 'previous': the prediction for step j was made by the call at j-1
+    assert_array_equal(c["prediction"][0], c["reference"][0])
+    assert_array_equal(c["prediction"][1:], c["f_hat"][:-1, :6])
+    assert_allclose(c["f_in"], f_in, **TIGHT)
 
 
-def test_every_step_with_a_known_predictor(upper, shift_run_parts):
+@pytest.mark.parametrize("mode", ["previous", "two_pass"])
+@pytest.mark.parametrize("H,R", [(10, 1), (1, 1)])
+def test_sliding_and_next_step_with_a_known_predictor(upper, shift_run_parts, H, R, mode):
     hold, ramp = shift_run_parts
-    lower = ShiftLower("theta", hold, ramp, 0.002)
-    run = run_autonomous(lower, upper, RunSettings(upper_refresh="every_step"), seed=0)
+    s = 0.002
+    lower = ShiftLower("theta", hold, ramp, s)
+    run = run_autonomous(lower, upper, RunSettings(horizon=H, refresh=R, feedback_mode=mode),
+                         seed=0)
     F = follower_state(upper)[:, :6]
-    x = np.empty((SHORT, 6))
-    for k in range(SHORT):
-        up10 = F[min(k + STRIDE, SHORT - 1)]
-        x[k] = up10 if k < STRIDE else up10 + (F[k] - (x[k - STRIDE] + 0.002))
-    assert_allclose(run.calls["f_upper_in"], x, rtol=1e-12, atol=1e-15)
-    # the command is the prediction of this very call, applied at once
-    assert_allclose(run.command, hold + np.arange(1, SHORT + 1)[:, None] * ramp, rtol=0, atol=1e-13)
+    n = network_steps(SHORT)
+    last = n - 1
+    x = np.empty((n, 6))
+    for j in range(n):
+        tgt = F[STRIDE * min(j + H, last)]
+        if mode == "two_pass":
+            x[j] = tgt + (F[STRIDE * min(j + 1, last)] - (tgt + s))
+        else:
+            x[j] = tgt if j == 0 else tgt + (F[STRIDE * j] - (x[j - 1] + s))
+    assert_allclose(run.calls["f_in"], x, rtol=1e-12, atol=1e-15)
+    if (H, R, mode) == (1, 1, "two_pass"):  # target and reference coincide: only -s is left
+        assert_allclose(run.calls["f_in"], F[[STRIDE * min(j + 1, last) for j in range(n)]] - s,
+                        rtol=1e-12, atol=1e-15)
+
+
+def test_timing_comes_from_the_training_recipe(upper, shift_run_parts):
+    hold, ramp = shift_run_parts
+    lower = ShiftLower("theta", hold, ramp, 0.0, recipe=Recipe(horizon=3, refresh=2))
+    F = follower_state(upper)[:, :6]
+    n = network_steps(SHORT)
+    run = run_autonomous(lower, upper, RunSettings(feedback=False), seed=0)
+    assert run.timing == UpperTiming(3, 2)
+    assert_array_equal(run.calls["f_in"], F[[STRIDE * min(2 * (j // 2) + 3, n - 1)
+                                             for j in range(n)]])
+    # a setting overrides the recipe's value, the other one is still the recipe's
+    run = run_autonomous(lower, upper, RunSettings(feedback=False, horizon=5), seed=0)
+    assert run.timing == UpperTiming(5, 2)
+    assert_array_equal(run.calls["f_in"], F[[STRIDE * min(2 * (j // 2) + 5, n - 1)
+                                             for j in range(n)]])
+    # no recipe: the paper's 10 / 10
+    bare = ShiftLower("theta", hold, ramp, 0.0)
+    run = run_autonomous(bare, upper, RunSettings(feedback=False, refresh=1), seed=0)
+    assert run.timing == UpperTiming(10, 1)
 
 
 def test_stride_comes_from_the_training_recipe(upper, shift_run_parts):
     hold, ramp = shift_run_parts
     lower = ShiftLower("theta", hold, ramp, 0.0, recipe=Recipe(stride=5))
     run = run_autonomous(lower, upper, RunSettings(feedback=False), seed=0)
-    k = np.arange(0, SHORT, 5)
-    assert_array_equal(run.calls["k"], k)
-    want = follower_state(upper)[np.minimum(k + 5, SHORT - 1), :6]
-    assert_array_equal(run.calls["f_upper_in"], want)
-
-
-def test_every_step_needs_a_stateless_lower_layer(lowers, upper):
-    with pytest.raises(InvalidInput, match="every_step"):
-        run_autonomous(lowers[("lstm", "theta")], upper, RunSettings(upper_refresh="every_step"))
+    n = network_steps(SHORT, 5)
+    assert n == 80
+    assert_array_equal(run.calls["k"], np.arange(0, SHORT, 5))
+    assert_array_equal(run.calls["j"], np.arange(n))
+    want = follower_state(upper)[[5 * min(10 * (j // 10) + 10, n - 1) for j in range(n)], :6]
+    assert_array_equal(run.calls["f_in"], want)
 
 
 def test_run_settings_are_checked():
     with pytest.raises(InvalidInput, match="feedback_mode"):
         RunSettings(feedback_mode="next")
-    with pytest.raises(InvalidInput, match="upper_refresh"):
-        RunSettings(upper_refresh="sometimes")
     with pytest.raises(InvalidInput, match="feedback_gain"):
         RunSettings(feedback_gain=float("nan"))
+    with pytest.raises(InvalidInput, match="horizon=0"):
+        RunSettings(horizon=0)
+    with pytest.raises(InvalidInput, match="refresh=2.5"):
+        RunSettings(refresh=2.5)
+    with pytest.raises(InvalidInput, match="refresh=True"):
+        RunSettings(refresh=True)
+    with pytest.raises(TypeError, match="upper_refresh"):  # the option is gone
+        RunSettings(upper_refresh="every_step")
+    s = RunSettings(horizon=np.int64(3))
+    assert s.horizon == 3 and type(s.horizon) is int and s.refresh is None
 
 
 # ----------------------------------------------------------------------------- the LSTM's state
@@ -339,20 +460,25 @@ def test_lstm_two_pass_advances_the_state_once_per_network_step(lowers, upper):
     run = run_autonomous(lower, upper, RunSettings(feedback_mode="two_pass"), seed=5)
     assert run.diverged is None
     c = run.calls
+    F = follower_state(upper)
     lower.reset()
-    for i in range(len(c["k"])):
+    for i, j in enumerate(c["j"]):
+        tgt = F[target_sample(int(j), SHORT)]
+        ref = F[state_sample(int(j) + 1, SHORT)]
+        assert_array_equal(c["target"][i], tgt)
+        assert_array_equal(c["reference"][i], ref)
         state = lower.get_state()
-        first, _ = lower.step(c["f_k"][i], c["upper_k10"][i])
+        first, _ = lower.step(c["f_j"][i], tgt)
         lower.set_state(state)
-        assert_allclose(c["f_hat_ref"][i], first, **TIGHT)
-        assert_allclose(c["f_upper_in"][i], 2 * c["upper_k10"][i] - first, **TIGHT)
-        assert_allclose(lower.step(c["f_k"][i], c["f_upper_in"][i])[0], c["f_hat"][i], **TIGHT)
+        assert_allclose(c["prediction"][i], first, **TIGHT)
+        assert_allclose(c["f_in"][i], tgt + (ref - first), **TIGHT)
+        assert_allclose(lower.step(c["f_j"][i], c["f_in"][i])[0], c["f_hat"][i], **TIGHT)
     # the check can tell: letting the first pass advance the state too gives other outputs
     lower.reset()
     doubled = []
-    for i in range(len(c["k"])):
-        lower.step(c["f_k"][i], c["upper_k10"][i])
-        doubled.append(lower.step(c["f_k"][i], c["f_upper_in"][i])[0])
+    for i in range(len(c["j"])):
+        lower.step(c["f_j"][i], c["target"][i])
+        doubled.append(lower.step(c["f_j"][i], c["f_in"][i])[0])
     assert not np.allclose(np.array(doubled)[1:], c["f_hat"][1:], rtol=1e-6, atol=1e-6)
 
 
@@ -361,9 +487,11 @@ def test_lstm_carries_its_state_from_call_to_call(lowers, upper):
     run = run_autonomous(lower, upper, RunSettings(), seed=6)
     c = run.calls
     lower.reset()
-    seq = np.array([lower.step(c["f_k"][i], c["f_upper_in"][i])[0] for i in range(len(c["k"]))])
+    seq = np.array([lower.step(c["f_j"][i], c["f_in"][i])[0] for i in range(len(c["j"]))])
     assert_allclose(seq, c["f_hat"], **TIGHT)
-    assert_allclose(c["f_hat_ref"][1:], c["f_hat"][:-1, :6], **TIGHT)
+    assert_allclose(c["prediction"][1:], c["f_hat"][:-1, :6], **TIGHT)
+    F = follower_state(upper)[:, :6]
+    assert_array_equal(c["reference"], F[STRIDE * np.arange(network_steps(SHORT))])
 
 
 # ----------------------------------------------------------------------------- the command
@@ -394,8 +522,8 @@ def test_command_interpolates_the_networks_leader_predictions(lowers, upper):
     lower = lowers[("mlp", "theta,dtheta,tau")]
     run = run_autonomous(lower, upper, RunSettings(), seed=8)
     c = run.calls
-    l_hat = [start_command(upper)] + [lower.step(c["f_k"][i], c["f_upper_in"][i])[1]
-                                      for i in range(len(c["k"]))]
+    l_hat = [start_command(upper)] + [lower.step(c["f_j"][i], c["f_in"][i])[1]
+                                      for i in range(len(c["j"]))]
     for k in range(SHORT):
         i, w = divmod(k, STRIDE)
         want = (1 - w / STRIDE) * l_hat[i] + (w / STRIDE) * l_hat[i + 1]
@@ -423,9 +551,20 @@ def replay_of(demo: Demonstration, n: int | None = None, **changes):
     """An AutonomousRun-like object that drew exactly what the recording drew."""
     n = len(demo) if n is None else n
     fields = dict(theta=demo.follower.theta[:n], pen_xy=demo.pen_xy[:n], ink=demo.ink[:n],
-                  seed=5, diverged=None)
+                  seed=5, diverged=None, calls={})
     fields.update(changes)
     return SimpleNamespace(**fields)
+
+
+def held_to_full_length(theta: np.ndarray, T: int) -> np.ndarray:
+    """(n, C) angles extended to T rows by repeating the last row whose values are all finite
+    (the pose the arm is taken to have frozen at)."""
+    rows = [r for r in theta[:T]]
+    while rows and not np.all(np.isfinite(rows[-1])):
+        rows.pop()
+    while len(rows) < T:
+        rows.append(rows[-1])
+    return np.array(rows)
 
 
 def test_metrics_of_the_upper_recording_against_itself(demo_a):
@@ -438,6 +577,9 @@ def test_metrics_of_the_upper_recording_against_itself(demo_a):
     assert m["angular_signed_sum"] == [0.0] * 6
     assert m["seed"] == 5 and m["diverged"] is None
     assert m["ink_fraction"] == pytest.approx(demo_a.ink.mean())
+    # no lower layer given: no correction spectrum
+    assert (m["correction_share_above_20hz"], m["correction_lag1_autocorr"],
+            m["correction_rms"]) == (None, None, 0.0)
 
 
 def test_metrics_of_known_offsets(demo_a):
@@ -452,11 +594,74 @@ def test_metrics_of_known_offsets(demo_a):
 
 
 def test_metrics_of_a_run_cut_short(demo_a):
-    n = len(demo_a) // 3
+    """A run that diverged is scored over the recording's full length, frozen at its last
+    pose: exact up to the divergence, the rest of the motion counts as error."""
+    T = len(demo_a)
+    n = T // 3
     m = trial_metrics(replay_of(demo_a, n, diverged="simulation diverged at step 9"), demo_a)
-    assert m["angular_mse"] == 0.0  # compared over the steps the run lasted
-    assert 0.0 < m["iou_2mm"] < 1.0  # but the drawing misses the rest of the character
+    th = demo_a.follower.theta[:, USED]
+    held = np.concatenate([th[:n], np.repeat(th[n - 1][None, :], T - n, axis=0)])
+    want = float(np.mean((th - held) ** 2))
+    assert want > 1e-4  # the arm moves on after n: holding costs a lot
+    assert m["angular_mse"] == pytest.approx(want, rel=1e-12)
+    assert_allclose(m["angular_signed_sum"], (th - held).sum(axis=0), rtol=1e-12, atol=1e-12)
+    assert 0.0 < m["iou_2mm"] < 1.0  # and the drawing misses the rest of the character
     assert m["diverged"].startswith("simulation diverged")
+
+
+def test_a_run_that_diverged_at_once_cannot_beat_a_complete_one(demo_a):
+    T = len(demo_a)
+    th = demo_a.follower.theta[:, USED]
+    complete = trial_metrics(replay_of(demo_a, theta=demo_a.follower.theta + 0.003), demo_a)
+    assert complete["angular_mse"] == pytest.approx(9e-6, rel=1e-9)
+    for n in (1, 2, 50):
+        early = trial_metrics(replay_of(demo_a, n, diverged="boom"), demo_a)
+        want = float(np.mean((th - np.repeat(th[n - 1][None, :], T, axis=0)) ** 2
+                             * (np.arange(T) >= n)[:, None]))
+        assert early["angular_mse"] == pytest.approx(want, rel=1e-12)
+        assert early["angular_mse"] > complete["angular_mse"]
+
+
+def test_a_non_finite_last_pose_is_not_held(demo_a):
+    """A divergence may leave non-finite angles in the last rows: the last finite pose is held."""
+    T = len(demo_a)
+    n = 700
+    theta = demo_a.follower.theta[:n].copy()
+    theta[-1, 1] = np.nan
+    theta[-2, 4] = np.inf
+    m = trial_metrics(replay_of(demo_a, n, theta=theta, diverged="boom"), demo_a)
+    th = demo_a.follower.theta[:, USED]
+    held = held_to_full_length(theta[:, USED], T)
+    assert_array_equal(held[n - 3:], np.repeat(th[n - 3][None, :], T - n + 3, axis=0))
+    assert np.isfinite(m["angular_mse"])
+    assert m["angular_mse"] == pytest.approx(float(np.mean((th - held) ** 2)), rel=1e-12)
+
+
+def test_correction_spectrum_of_a_run_is_reported(lowers, upper, demo_a):
+    """With the lower layer, the correction's rms (in training stds), its share of power
+    above 20 Hz and lag-1 autocorrelation are recomputed from f_in - target here."""
+    lower = lowers[("mlp", "theta,dtheta,tau")]
+    run = run_autonomous(lower, upper, RunSettings(), seed=9)
+    corr = run.calls["f_in"] - run.calls["target"]
+    F = follower_state(demo_a)  # the normalizer was fitted on demo_a alone
+    std = F.std(axis=0)
+    std = np.where(std < 1e-6, 1.0, std)
+    z = corr / std
+    m = trial_metrics(replay_of(upper, calls=run.calls, seed=run.seed), upper, lower)
+    assert m["correction_rms"] == pytest.approx(float(np.sqrt(np.mean(z**2))), rel=1e-9)
+    z = z - z.mean(axis=0)
+    power = (np.abs(np.fft.rfft(z, axis=0)) ** 2).sum(axis=1)
+    freq = np.arange(len(power)) / (len(z) * 0.02)  # 20 ms network steps
+    share = power[freq > 20.0].sum() / power[1:].sum()
+    assert m["correction_share_above_20hz"] == pytest.approx(float(share), rel=1e-9)
+    lag1 = np.sum(z[1:] * z[:-1]) / np.sum(z * z)
+    assert m["correction_lag1_autocorr"] == pytest.approx(float(lag1), rel=1e-9)
+    assert m["angular_mse"] == 0.0  # scored as the replay it is
+    # without feedback there is no correction to speak of
+    off = run_autonomous(lower, upper, RunSettings(feedback=False), seed=9)
+    m = trial_metrics(replay_of(upper, calls=off.calls), upper, lower)
+    assert m["correction_rms"] == 0.0
+    assert m["correction_share_above_20hz"] is None and m["correction_lag1_autocorr"] is None
 
 
 def test_summarize_mean_and_population_std():
@@ -473,6 +678,18 @@ def test_summarize_mean_and_population_std():
     assert s["angular_mse"]["mean"] == pytest.approx(2e-4, rel=1e-12)
     assert s["angular_mse"]["std"] == pytest.approx(1e-4, rel=1e-12)
     assert (s["n_trials"], s["n_diverged"]) == (4, 1)
+
+
+def test_summarize_reports_non_finite_metrics_as_null_with_a_count():
+    vals = {"iou_2mm": [0.0, 0.5, 0.5], "iou_4mm": [0.1, 0.2, 0.3],
+            "distance_mm": [float("inf"), 1.0, float("inf")], "angular_mse": [None, 1e-4, 2e-4]}
+    trials = [{m: vals[m][i] for m in METRICS} | {"diverged": None} for i in range(3)]
+    s = summarize(trials)
+    assert s["distance_mm"] == {"mean": None, "std": None, "n_nonfinite": 2}
+    assert s["angular_mse"] == {"mean": None, "std": None, "n_nonfinite": 1}
+    assert s["iou_2mm"]["mean"] == pytest.approx(1 / 3, rel=1e-12)
+    assert s["iou_4mm"]["mean"] == pytest.approx(0.2, rel=1e-12)
+    json.dumps(s, allow_nan=False)  # JSON-safe: no inf, no nan
 
 
 # ----------------------------------------------------------------------------- checkpoints

@@ -1,6 +1,6 @@
 """Evaluating autonomous runs the paper's way: IoU of the drawings, angular error, 5 trials.
 
-For each trial the follower runs autonomously (:func:`~efb_pin.learning.runtime.run_autonomous`)
+For each trial the follower runs autonomously (:func:`~efb_pin.hierarchy.runtime.run_autonomous`)
 and is compared with the upper layer's own recording (the bilateral demonstration it
 replays): the IoU of the two inks at a 2 mm pen (the paper's measure) and at a 4 mm pen,
 the symmetric mean distance between the inks [mm], and the angular error — the mean
@@ -9,7 +9,7 @@ response angles [rad²]. (The paper's formula is a plain signed sum under an "MS
 we report the MSE, and the signed sum per joint alongside.)
 
 Trials differ by seeded sensor noise (encoder offsets and white angle noise) and a small
-initial-pose perturbation; see :class:`~efb_pin.learning.runtime.RunSettings`.
+initial-pose perturbation; see :class:`~efb_pin.hierarchy.runtime.RunSettings`.
 """
 
 from __future__ import annotations
@@ -31,33 +31,67 @@ from ..evaluation import (
     mean_symmetric_distance,
     save_comparison_png,
 )
+from ..hierarchy.error_feedback import correction_spectrum
 from ..recording import Demonstration
 from .data import USED_JOINTS
 from .lower_layer import LowerLayer
-from .runtime import AutonomousRun, RunSettings, run_autonomous
+from ..hierarchy.runtime import AutonomousRun, RunSettings, run_autonomous
 
 METRICS = ("iou_2mm", "iou_4mm", "distance_mm", "angular_mse")
+PEN_WIDTHS_MM = (1, 2, 3, 4, 5, 6)
+"""Pen widths [mm] at which every trial's IoU is computed: the paper's images came from a
+camera, so the 2 mm pen of the main tables is our assumption; the curve shows how much the
+conclusions depend on it."""
 
 
-def trial_metrics(run: AutonomousRun, upper: Demonstration) -> dict:
-    """Metrics of one autonomous run against the upper layer's recording."""
+def trial_metrics(run: AutonomousRun, upper: Demonstration, lower=None) -> dict:
+    """Metrics of one autonomous run against the upper layer's recording.
+
+    A run that diverged is scored over the recording's FULL length, as if the arm had
+    stayed frozen at its last finite measured pose for the rest of it: it can only lose by
+    stopping early (scoring just the part before divergence once let a run that diverged at
+    once score a better angular error than every complete one). Its ink is what it drew
+    before diverging. ``diverged`` holds the message. With ``lower`` (for its training
+    statistics), the spectrum of the feedback's correction is summarised too.
+    """
     ref = ink_polylines(upper.pen_xy, upper.ink)
     out = ink_polylines(run.pen_xy, run.ink)
-    n = min(len(run.theta), len(upper))  # a run cut short by divergence is scored as far as it got
     used = list(USED_JOINTS)
-    th_up = upper.follower.theta[:n, used]
-    th = run.theta[:n, used]
+    th_up = upper.follower.theta[:, used]
+    th = _full_length(run.theta[:, used], len(upper))
     dist = mean_symmetric_distance(ref, out) if out else float("inf")
+    spectrum = {"share_above_20hz": None, "lag1_autocorr": None, "rms": 0.0}
+    if lower is not None and len(run.calls.get("correction", ())):
+        scale = lower.normalizer.f_std[list(lower.upper_channels)]
+        dt_net = lower.recipe.dt * lower.recipe.stride if lower.recipe else 0.02
+        sp = correction_spectrum(run.calls["correction"], scale, dt_net)
+        spectrum = {k: sp[k] for k in spectrum}
+    by_width = {w: iou_of_drawings(ref, out, w * 1e-3) for w in PEN_WIDTHS_MM}
     return {
         "seed": run.seed,
-        "iou_2mm": iou_of_drawings(ref, out, 0.002),
-        "iou_4mm": iou_of_drawings(ref, out, 0.004),
+        "iou_2mm": by_width[2],
+        "iou_4mm": by_width[4],
+        "iou_by_width_mm": {str(w): v for w, v in by_width.items()},
         "distance_mm": 1000.0 * dist,
         "angular_mse": angular_error_mse(th_up, th),
         "angular_signed_sum": angular_error_signed_sum(th_up, th).tolist(),
         "ink_fraction": float(np.mean(run.ink)) if len(run.ink) else 0.0,
         "diverged": run.diverged,
+        "correction_share_above_20hz": spectrum["share_above_20hz"],
+        "correction_lag1_autocorr": spectrum["lag1_autocorr"],
+        "correction_rms": spectrum["rms"],
     }
+
+
+def _full_length(theta: np.ndarray, n: int) -> np.ndarray:
+    """``theta`` (m, C) extended to n rows by holding its last finite row (zeros if none)."""
+    theta = np.asarray(theta, dtype=np.float64)[:n]
+    finite = np.flatnonzero(np.all(np.isfinite(theta), axis=1))
+    m = int(finite[-1]) + 1 if len(finite) else 0
+    out = np.empty((n, theta.shape[1]))
+    out[:m] = theta[:m]
+    out[m:] = theta[m - 1] if m else 0.0
+    return out
 
 
 @dataclass
@@ -68,6 +102,7 @@ class Evaluation:
     summary: dict
     last_run: AutonomousRun
     settings: RunSettings
+    first_run: AutonomousRun | None = None
 
     def to_dict(self) -> dict:
         return {"settings": self.settings.to_dict(), "summary": self.summary, "trials": self.trials}
@@ -77,8 +112,11 @@ def summarize(trials: list[dict]) -> dict:
     """Mean and (population) std of each metric over trials."""
     out = {}
     for m in METRICS:
-        vals = np.array([t[m] for t in trials], dtype=float)
-        out[m] = {"mean": float(np.mean(vals)), "std": float(np.std(vals))}
+        vals = np.array([np.inf if t[m] is None else t[m] for t in trials], dtype=float)
+        if np.all(np.isfinite(vals)):
+            out[m] = {"mean": float(np.mean(vals)), "std": float(np.std(vals))}
+        else:  # e.g. no ink at all: an infinite distance; JSON has no inf, so null + count
+            out[m] = {"mean": None, "std": None, "n_nonfinite": int(np.sum(~np.isfinite(vals)))}
     out["n_trials"] = len(trials)
     out["n_diverged"] = sum(1 for t in trials if t["diverged"])
     return out
@@ -100,12 +138,13 @@ def evaluate(
     if not isinstance(trials, int) or trials < 1:
         raise InvalidInput(f"trials must be a positive integer, got {trials!r}")
     rows = []
-    run = None
+    run = first = None
     label = "w/ feedback" if settings.feedback else "w/o feedback"
     for i in tqdm(range(trials), desc=f"{upper.character!r} {label}", disable=not progress):
         run = run_autonomous(lower, upper, settings, seed=seed + i)
-        rows.append(trial_metrics(run, upper))
-    return Evaluation(rows, summarize(rows), run, settings)
+        rows.append(trial_metrics(run, upper, lower))
+        first = first or run
+    return Evaluation(rows, summarize(rows), run, settings, first)
 
 
 def save_evaluation(

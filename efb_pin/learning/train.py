@@ -296,6 +296,11 @@ def _train(train_demos, val_demos, model, upper, recipe, seed, out_dir, progress
     prev_det = torch.are_deterministic_algorithms_enabled()
     prev_warn = torch.is_deterministic_algorithms_warn_only_enabled()
     torch.use_deterministic_algorithms(True, warn_only=True)
+    # Deterministic mode also fills every new tensor with NaN by default, which costs the
+    # LSTM ~40 % of its training time on CPU and changes no result (every element is
+    # written before it is read): switched off for the training, restored after.
+    prev_fill = torch.utils.deterministic.fill_uninitialized_memory
+    torch.utils.deterministic.fill_uninitialized_memory = False
     bar = None
     try:
         bar = tqdm(
@@ -341,6 +346,7 @@ def _train(train_demos, val_demos, model, upper, recipe, seed, out_dir, progress
         if bar is not None:
             bar.close()
         torch.use_deterministic_algorithms(prev_det, warn_only=prev_warn)
+        torch.utils.deterministic.fill_uninitialized_memory = prev_fill
 
     if out is not None:
         _plot_losses(

@@ -8,6 +8,8 @@ modules that produce them, the presets and the seeds.
 
 from __future__ import annotations
 
+import contextlib
+import functools
 import hashlib
 import json
 import os
@@ -16,10 +18,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .characters import _check_char
-from .collect import CollectionSetup, collect_demonstrations, record_demonstration
-from .errors import check_choice
-from .recording import Demonstration, load_demonstrations, save_demonstrations
+from ..characters import _check_char
+from ..collect import CollectionSetup, collect_demonstrations, record_demonstration
+from ..errors import check_choice
+from ..recording import Demonstration, load_demonstrations, save_demonstrations
 
 #: Index of the demonstration replayed as the upper layer: never one of the training ones.
 UPPER_INDEX = 100
@@ -39,8 +41,9 @@ def cache_dir() -> Path:
     return path
 
 
+@functools.lru_cache(maxsize=None)
 def _source_hash(parts: tuple[str, ...]) -> str:
-    pkg = Path(__file__).resolve().parent
+    pkg = Path(__file__).resolve().parents[1]
     h = hashlib.sha256()
     for part in parts:
         p = pkg / part
@@ -53,7 +56,7 @@ def _source_hash(parts: tuple[str, ...]) -> str:
 
 
 def _key(*items) -> str:
-    from . import __version__
+    from .. import __version__
 
     text = json.dumps([__version__, *items], sort_keys=True, default=repr)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
@@ -69,14 +72,31 @@ def _setup_repr(setup: CollectionSetup) -> dict:
     }
 
 
+def demonstrations_path(
+    char: str, n_demos: int = 7, seed: int = 0, setup: CollectionSetup = CollectionSetup()
+) -> Path:
+    """Where :func:`demonstrations` stores its file."""
+    char = _check_char(char)
+    key = _key("demos", char, n_demos, seed, _setup_repr(setup), _source_hash(_PRODUCERS))
+    return cache_dir() / f"demos_{char}_{key}.h5"
+
+
+def upper_recording_path(
+    char: str, seed: int = 0, index: int = UPPER_INDEX, setup: CollectionSetup = CollectionSetup()
+) -> Path:
+    """Where :func:`upper_recording` stores its file."""
+    char = _check_char(char)
+    key = _key("upper", char, seed, index, _setup_repr(setup), _source_hash(_PRODUCERS))
+    return cache_dir() / f"upper_{char}_{index}_{key}.h5"
+
+
 def demonstrations(
     char: str, n_demos: int = 7, seed: int = 0, setup: CollectionSetup = CollectionSetup(),
     progress: bool = True,
 ) -> list[Demonstration]:
     """The training demonstrations of ``char`` (indices 0..n-1), from the cache if there."""
     char = _check_char(char)
-    key = _key("demos", char, n_demos, seed, _setup_repr(setup), _source_hash(_PRODUCERS))
-    path = cache_dir() / f"demos_{char}_{key}.h5"
+    path = demonstrations_path(char, n_demos, seed, setup)
     if path.exists():
         return load_demonstrations(path)
     demos = collect_demonstrations(char, n_demos, seed, setup=setup, progress=progress)
@@ -90,8 +110,7 @@ def upper_recording(
     """A recording the upper layer replays for ``char``: a bilateral demonstration made in
     advance (index :data:`UPPER_INDEX` and up, so never a training demonstration)."""
     char = _check_char(char)
-    key = _key("upper", char, seed, index, _setup_repr(setup), _source_hash(_PRODUCERS))
-    path = cache_dir() / f"upper_{char}_{index}_{key}.h5"
+    path = upper_recording_path(char, seed, index, setup)
     if path.exists():
         return load_demonstrations(path)[0]
     demo = record_demonstration(char, seed, index, setup)
@@ -100,20 +119,44 @@ def upper_recording(
 
 
 def training_key(
-    demos: list[Demonstration], model: str, upper: str, recipe, seed: int, threads: int | None
+    demos: list[Demonstration], model: str, upper: str, recipe, seed: int, threads: int | None,
+    n_val: int = 2,
 ) -> str:
     """Content address of a trained lower layer: the data (its hash), the settings, the
     thread count and :data:`~efb_pin.learning.train.TRAINING_VERSION` (not source paths,
     so that moving code does not orphan hours of training; a golden test pins the algorithm)."""
-    from .learning import data_hash
-    from .learning.train import TRAINING_VERSION
+    from ..learning import data_hash
+    from ..learning.train import TRAINING_VERSION
 
-    text = json.dumps(
-        ["lower", TRAINING_VERSION, data_hash(demos), model, upper, recipe.to_dict(), int(seed),
-         threads],
-        sort_keys=True,
-    )
+    items = ["lower", TRAINING_VERSION, data_hash(demos), model, upper, recipe.to_dict(),
+             int(seed), threads]
+    if n_val != 2:  # the split is part of the identity; the default (5/2) keeps older keys
+        items.append(["n_val", int(n_val)])
+    text = json.dumps(items, sort_keys=True)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def training_status(
+    demos: list[Demonstration], model: str, upper: str, recipe, seed: int, threads: int | None,
+    n_val: int = 2,
+) -> tuple[Path, bool]:
+    """``(run folder, finished?)`` of a training in the store (nothing is trained)."""
+    key = training_key(demos, model, upper, recipe, seed, threads, n_val)
+    run_dir = cache_dir() / f"lower_{model}_{key}"
+    return run_dir, training_finished(run_dir, recipe.epochs)
+
+
+def training_finished(run_dir: Path, epochs: int) -> bool:
+    """Whether ``run_dir`` holds a training that reached ``epochs``."""
+    last = run_dir / "last.json"
+    # last.json is also written every 50 epochs during training: only a run that reached
+    # the requested epoch is a finished one (an interrupted run is trained again).
+    if (run_dir / "best.safetensors").exists() and last.exists():
+        try:
+            return json.loads(last.read_text()).get("epoch") == epochs
+        except (OSError, ValueError):
+            return False
+    return False
 
 
 def lower_layer(
@@ -125,37 +168,48 @@ def lower_layer(
     progress: bool = True,
     recipe=None,
     threads: int | None = 1,
+    n_val: int = 2,
 ):
-    """A lower layer trained on ``demos`` (5 train / 2 validation), from the cache if there.
+    """A lower layer trained on ``demos`` (the last ``n_val`` validate, the rest train), from
+    the cache if there.
 
     ``recipe`` defaults to the paper's :class:`~efb_pin.learning.data.Recipe` with
     ``epochs``; ``threads`` torch threads train it (1 by default: two one-thread trainings
     side by side use a 2-core machine 1.4x better than one two-thread training).
     Returns ``(LowerLayer, run folder)``.
     """
-    from .learning import Recipe, load_lower_layer, split_demonstrations, train_lower_layer
+    from ..learning import Recipe, load_lower_layer, split_demonstrations, train_lower_layer
 
     check_choice("model", model, ("mlp", "lstm"))
     if recipe is None:
         recipe = Recipe(epochs=epochs)
-    key = training_key(demos, model, upper, recipe, seed, threads)
-    run_dir = cache_dir() / f"lower_{model}_{key}"
-    last = run_dir / "last.json"
-    # last.json is also written every 50 epochs during training: only a run that reached
-    # the requested epoch is a finished one (an interrupted run is trained again).
-    if (run_dir / "best.safetensors").exists() and last.exists():
-        try:
-            done = json.loads(last.read_text()).get("epoch") == recipe.epochs
-        except (OSError, ValueError):
-            done = False
-        if done:
+    run_dir, done = training_status(demos, model, upper, recipe, seed, threads, n_val)
+    if done:
+        return load_lower_layer(run_dir, expect_model=model, expect_upper=upper), run_dir
+    # Two processes sharing a store (two studies, or workers on a cluster) must not train
+    # into the same folder: the second waits for the first and then loads its result.
+    with _locked(run_dir.with_name(run_dir.name + ".lock")):
+        if training_finished(run_dir, recipe.epochs):
             return load_lower_layer(run_dir, expect_model=model, expect_upper=upper), run_dir
-    train, val = split_demonstrations(demos)
-    res = train_lower_layer(
-        train, val, model=model, upper=upper, recipe=recipe, seed=seed, out_dir=run_dir,
-        progress=progress, overwrite=True, threads=threads,
-    )
+        train, val = split_demonstrations(demos, len(demos) - n_val, n_val)
+        res = train_lower_layer(
+            train, val, model=model, upper=upper, recipe=recipe, seed=seed, out_dir=run_dir,
+            progress=progress, overwrite=True, threads=threads,
+        )
     return res.lower_layer(), run_dir
+
+
+@contextlib.contextmanager
+def _locked(path: Path):
+    """An exclusive advisory lock (``fcntl.flock``) on ``path`` for the ``with`` body."""
+    import fcntl
+
+    with open(path, "a+") as fh:
+        fcntl.flock(fh, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)
 
 
 @dataclass
@@ -197,8 +251,8 @@ def run_study(
 ) -> tuple[StudyResult, Demonstration]:
     """Collect 'A' demonstrations, train the lower layer, and run ``char`` autonomously with
     and without error feedback (``trials`` each)."""
-    from .learning.evaluate import evaluate
-    from .learning.runtime import RunSettings
+    from ..learning.evaluate import evaluate
+    from ..hierarchy.runtime import RunSettings
 
     char = _check_char(char)
     demos = demonstrations(train_char, 7, seed, progress=progress)

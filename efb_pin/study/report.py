@@ -1,0 +1,237 @@
+"""What a study leaves in its output folder: results, tables, figures and ``report.html``.
+
+::
+
+    results/<part>.json     every evaluation of the part (per-trial metrics, all settings)
+    results/spec.json       the specification;  results/timings.json  stage wall times
+    tables/<part>.md, .csv  mean ± std per cell; paired feedback effects with 95 % intervals
+    figures/*.png, *.svg    drawings grid, bar charts, joint traces, loss curves, IoU vs pen
+    report.html             one self-contained page of all of it
+
+Tables are made from the ``results/*.json`` files alone (:func:`tables_from_results`), so
+the README's tables can be regenerated from committed files and checked against them.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import platform
+import subprocess
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+
+from .._io import write_text_atomic
+from .stats import paired_effect, pooled
+
+__all__ = ["cell_rows", "tables_from_results", "write_study_outputs"]
+
+_METRICS = (
+    ("iou_2mm", "IoU 2 mm", "{:.3f}"),
+    ("iou_4mm", "IoU 4 mm", "{:.3f}"),
+    ("distance_mm", "distance [mm]", "{:.2f}"),
+    ("angular_mse", "angular MSE [rad²]", "{:.2e}"),
+)
+_EFFECTS = (("iou_2mm", "ΔIoU 2 mm", "{:+.3f}"), ("angular_mse", "Δangular MSE [rad²]", "{:+.2e}"))
+
+
+def _run_label(run: dict) -> str:
+    s = "w/o" if not run["feedback"] else f"w/ {run['reading']} g={run['gain']:g}"
+    return s if run.get("timing", "train") == "train" else f"{s} [run {run['timing']}]"
+
+
+def _row_key(doc: dict) -> tuple:
+    t = doc["training"]
+    return (t["network"], t["content"], t["timing"], doc["character"])
+
+
+def _fmt(v, fmt: str) -> str:
+    return "—" if v is None else fmt.format(v)
+
+
+def cell_rows(docs: list[dict]) -> list[dict]:
+    """One row per (network, content, training timing, character, run variant): pooled
+    metrics over every seed, recording and trial, and the paired effect against the
+    without-feedback run of the same row and run timing (when there is one)."""
+    groups: dict = defaultdict(list)
+    for d in docs:
+        groups[(_row_key(d), json.dumps(d["run"], sort_keys=True))].append(d)
+    rows = []
+    for (rk, run_s), ds in groups.items():
+        run = json.loads(run_s)
+        row = {"network": rk[0], "content": rk[1], "train_timing": rk[2], "character": rk[3],
+               "run": run, "label": _run_label(run),
+               "seeds": sorted({d["training"]["seed"] for d in ds}),
+               "recordings": sorted({d["recording"] for d in ds}),
+               "epochs": sorted({d["training"]["epochs"] for d in ds})}
+        for m, *_ in _METRICS:
+            row[m] = pooled(ds, m)
+        widths = sorted({w for d in ds for t in d["trials"] for w in t.get("iou_by_width_mm", {})},
+                        key=float)
+        row["iou_by_width_mm"] = {
+            w: float(np.mean([t["iou_by_width_mm"][w] for d in ds for t in d["trials"]]))
+            for w in widths
+        }
+        if run["feedback"]:
+            base_run = json.dumps({**run, "feedback": False, "reading": "previous", "gain": 1.0},
+                                  sort_keys=True)
+            base = groups.get((rk, base_run))
+            if base:
+                row["effect"] = {m: paired_effect(base, ds, m) for m in
+                                 ("iou_2mm", "iou_4mm", "distance_mm", "angular_mse")}
+        rows.append(row)
+    order = {"mlp": 0, "lstm": 1}
+    first = {}
+    for d in docs:  # characters and contents in the order the study lists them
+        first.setdefault(("c", d["character"]), len(first))
+        first.setdefault(("u", d["training"]["content"]), len(first))
+        first.setdefault(("t", d["training"]["timing"]), len(first))
+        first.setdefault(("r", json.dumps(d["run"], sort_keys=True)), len(first))
+    rows.sort(key=lambda r: (order.get(r["network"], 9), first[("u", r["content"])],
+                             first[("t", r["train_timing"])], first[("c", r["character"])],
+                             first[("r", json.dumps(r["run"], sort_keys=True))]))
+    return rows
+
+
+def _markdown(header: list[str], rows: list[list[str]]) -> str:
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(r) + " |" for r in rows]
+    return "\n".join(lines)
+
+
+def part_tables(name: str, docs: list[dict]) -> list[tuple[str, str, list[list[str]]]]:
+    """``[(title, markdown, csv rows)]``: the metrics table and the paired-effect table."""
+    rows = cell_rows(docs)
+    if not rows:
+        return []
+    vary_content = len({r["content"] for r in rows}) > 1
+    vary_timing = len({r["train_timing"] for r in rows}) > 1
+    head = ["network"] + (["upper content"] if vary_content else []) + (
+        ["trained on"] if vary_timing else []) + ["char", "feedback"]
+    body, csv_rows = [], [["network", "content", "train_timing", "character", "run", "metric",
+                           "mean", "std", "n", "n_diverged"]]
+    for r in rows:
+        lead = [r["network"]] + ([f"[{r['content'].replace(',', ', ')}]"] if vary_content else []) + (
+            [r["train_timing"]] if vary_timing else []) + [r["character"], r["label"]]
+        cells = []
+        for m, _, fmt in _METRICS:
+            p = r[m]
+            cells.append("—" if p["mean"] is None else f"{fmt.format(p['mean'])} ± {fmt.format(p['std'])}")
+            csv_rows.append([r["network"], r["content"], r["train_timing"], r["character"],
+                             r["label"], m, p["mean"], p["std"], p["n"], p["n_diverged"]])
+        n = r["iou_2mm"]["n"]
+        div = r["iou_2mm"]["n_diverged"]
+        trials = f"{len(r['seeds'])}×{len(r['recordings'])}×{n // max(1, len(r['seeds']) * len(r['recordings']))}"
+        body.append(lead + cells + [trials + (f" ({div} diverged)" if div else "")])
+    tables = [(f"{name}: mean ± std over seeds × recordings × trials",
+               _markdown(head + [m[1] for m in _METRICS] + ["seeds×rec×trials"], body), csv_rows)]
+    eff_rows, eff_csv = [], [["network", "content", "train_timing", "character", "run", "metric",
+                              "mean_diff", "ci_lo", "ci_hi", "helped", "pairs"]]
+    for r in rows:
+        if "effect" not in r:
+            continue
+        lead = [r["network"]] + ([f"[{r['content'].replace(',', ', ')}]"] if vary_content else []) + (
+            [r["train_timing"]] if vary_timing else []) + [r["character"], r["label"]]
+        cells = []
+        for m, _, fmt in _EFFECTS:
+            e = r["effect"][m]
+            if e["mean"] is None:
+                cells += ["—", "—"]
+            else:
+                cells += [f"{fmt.format(e['mean'])} [{fmt.format(e['ci95'][0])}, {fmt.format(e['ci95'][1])}]",
+                          f"{e['helped']} of {e['pairs']}"]
+        for m, e in r["effect"].items():
+            eff_csv.append([r["network"], r["content"], r["train_timing"], r["character"], r["label"],
+                            m, e["mean"], e["ci95"][0], e["ci95"][1], e["helped"], e["pairs"]])
+        eff_rows.append(lead + cells)
+    if eff_rows:
+        eh = head + ["ΔIoU 2 mm [95 % CI]", "IoU helped", "Δangular MSE [95 % CI]", "angle helped"]
+        tables.append((f"{name}: feedback effect (with − without, paired), cluster-bootstrap 95 % CI",
+                       _markdown(eh, eff_rows), eff_csv))
+    return tables
+
+
+def tables_from_results(results_dir: str | Path) -> dict[str, list[tuple[str, str, list]]]:
+    """Every part's tables, made from ``results_dir/<part>.json`` alone."""
+    out = {}
+    for p in sorted(Path(results_dir).glob("*.json")):
+        if p.stem in ("spec", "timings"):
+            continue
+        doc = json.loads(p.read_text())
+        out[p.stem] = part_tables(p.stem, doc["evaluations"])
+    return out
+
+
+def _versions() -> dict:
+    import pinocchio
+    import torch
+
+    from .. import __version__
+
+    return {"efb_pin": __version__, "python": platform.python_version(), "numpy": np.__version__,
+            "torch": torch.__version__, "pinocchio": pinocchio.__version__}
+
+
+def _commit() -> str | None:
+    try:
+        r = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5,
+                           cwd=Path(__file__).resolve().parent)
+        return r.stdout.strip() or None if r.returncode == 0 else None
+    except (OSError, subprocess.SubprocessError):
+        return None
+
+
+def write_study_outputs(out: Path, plan, docs: dict, timings: dict, missing=()) -> dict:
+    """Write results/, tables/, figures/ and report.html for the evaluations in ``docs``
+    (``missing``: labels of the evaluations not done yet, listed in the report)."""
+    from ..learning.train import TRAINING_VERSION
+    from .cache import cache_dir
+
+    out = Path(out)
+    res_dir, tab_dir, fig_dir = out / "results", out / "tables", out / "figures"
+    for d in (res_dir, tab_dir, fig_dir):
+        d.mkdir(parents=True, exist_ok=True)
+    parts = {}
+    for name, evs in plan.parts.items():
+        part_docs = [docs[ev.key()] for ev in evs if ev.key() in docs]
+        parts[name] = part_docs
+        write_text_atomic(res_dir / f"{name}.json", json.dumps(
+            {"format": "efb_pin.study.part", "part": name, "study": plan.spec.name,
+             "training_version": TRAINING_VERSION, "evaluations": part_docs},
+            indent=1, allow_nan=False) + "\n", overwrite=True)
+    write_text_atomic(res_dir / "spec.json", json.dumps(plan.spec.to_dict(), indent=1) + "\n",
+                      overwrite=True)
+    write_text_atomic(res_dir / "timings.json", json.dumps(
+        {**timings, "missing": list(missing)}, indent=1) + "\n", overwrite=True)
+    all_tables = []
+    for name, tables in tables_from_results(res_dir).items():
+        md = []
+        for title, text, rows in tables:
+            md.append(f"### {title}\n\n{text}\n")
+            all_tables.append((title, text))
+        write_text_atomic(tab_dir / f"{name}.md", "\n".join(md), overwrite=True)
+        buf = io.StringIO()
+        w = csv.writer(buf)
+        for i, (_, _, rows) in enumerate(tables):
+            if i:
+                w.writerow([])
+            w.writerows(rows)
+        write_text_atomic(tab_dir / f"{name}.csv", buf.getvalue(), overwrite=True)
+    figures = []
+    try:
+        from .figures import write_figures
+
+        figures = [p for p in write_figures(fig_dir, parts, cache_dir()) if str(p).endswith(".png")]
+    except ImportError:
+        pass
+    try:
+        from .html import write_report_html
+
+        write_report_html(out / "report.html", f"efb_pin study '{plan.spec.name}'",
+                          plan.spec.to_dict(), all_tables, figures, timings, _versions(), _commit())
+    except ImportError:
+        pass
+    return parts

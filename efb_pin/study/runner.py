@@ -1,0 +1,420 @@
+"""Running a study: expand the spec into tasks, skip what the store has, run the rest.
+
+Executors (no scheduler of our own: the standard library's process pool, or Ray):
+
+* ``"local"`` (default): a :class:`concurrent.futures.ProcessPoolExecutor` of ``workers``
+  processes (default: the machine's cores). Collections first; then trainings (at most
+  ``workers // train_threads`` at once, each on its ``train_threads`` torch threads) while
+  the evaluations of every finished training fan out over the free processes (one torch
+  thread each), so every core is busy in every stage.
+* ``"ray"`` (``pip install efb_pin[ray]``): the same task functions as Ray tasks with
+  resource requests (a training asks for ``train_threads`` CPUs, everything else for one),
+  on a local Ray started for the run or on a cluster (``ray_address``). Artefacts live in
+  the store folder, which every node must see at the same path (shared storage, e.g. NFS):
+  the store is content-addressed files (HDF5, safetensors, JSON) meant to outlive the run
+  and be reused by the next one, which Ray's object store (in memory, per job) is not.
+
+Every task fixes its own thread count, so results do not depend on where they ran: the
+local and the Ray executor give bit-identical files (a test checks it).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from collections import defaultdict
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from ..errors import InvalidInput, check_choice
+from .spec import StudySpec
+from .tasks import CollectTask, EvalTask, RecordTask, TrainTask
+
+__all__ = ["EXECUTORS", "Plan", "expand", "run"]
+
+EXECUTORS = ("local", "ray")
+
+# Seconds per unit on the 2-core development machine, used until the store has measured
+# rates of its own (rates.json, refreshed after every run).
+DEFAULT_RATES = {
+    "collect_per_demo": 1.3,
+    "train_mlp_per_epoch": 0.25,
+    "train_lstm_per_epoch": 2.0,
+    "eval_per_trial": 1.0,
+}
+
+
+@dataclass
+class Plan:
+    """The tasks of a spec, deduplicated, and which evaluations make up each part."""
+
+    spec: StudySpec
+    collects: list[CollectTask] = field(default_factory=list)
+    records: list[RecordTask] = field(default_factory=list)
+    trains: list[TrainTask] = field(default_factory=list)
+    evals: list[EvalTask] = field(default_factory=list)
+    parts: dict[str, list[EvalTask]] = field(default_factory=dict)
+
+    def all_tasks(self) -> list:
+        return [*self.collects, *self.records, *self.trains, *self.evals]
+
+
+def expand(spec: StudySpec) -> Plan:
+    """The tasks of ``spec`` in dependency order (shared tasks appear once)."""
+    from .cache import UPPER_INDEX
+
+    plan = Plan(spec)
+    seen: set = set()
+
+    def add(lst, task):
+        if task not in seen:
+            seen.add(task)
+            lst.append(task)
+        return task
+
+    data = add(plan.collects, CollectTask(spec.train_char, spec.n_demos, spec.collection_seed))
+    for part in spec.parts:
+        cells = []
+        n_rec = spec.part_recordings(part)
+        for net in part.networks:
+            for content in part.contents:
+                for timing in part.train_timings:
+                    for seed in part.seeds:
+                        tr = add(plan.trains, TrainTask(data, net, content, timing, seed,
+                                                        spec.epochs, spec.train_threads,
+                                                        spec.n_val))
+                        for char in part.characters:
+                            for r in range(n_rec):
+                                rec = add(plan.records, RecordTask(char, spec.collection_seed,
+                                                                   UPPER_INDEX + r))
+                                for run in part.runs:
+                                    ev = add(plan.evals, EvalTask(tr, rec, run,
+                                                                  spec.part_trials(part)))
+                                    cells.append(ev)
+        plan.parts[part.name] = cells
+    return plan
+
+
+def _rates() -> dict:
+    from .cache import cache_dir
+
+    p = cache_dir() / "rates.json"
+    rates = dict(DEFAULT_RATES)
+    try:
+        rates.update({k: float(v) for k, v in json.loads(p.read_text()).items() if k in rates})
+    except (OSError, ValueError, AttributeError, TypeError):
+        pass
+    return rates
+
+
+def estimate(task, rates: dict) -> float:
+    """Estimated seconds of one task (from measured rates where the store has them)."""
+    if isinstance(task, CollectTask):
+        return rates["collect_per_demo"] * task.n_demos
+    if isinstance(task, RecordTask):
+        return rates["collect_per_demo"]
+    if isinstance(task, TrainTask):
+        return rates[f"train_{task.network}_per_epoch"] * task.epochs
+    passes = 2 if (task.run.feedback and task.run.reading == "two_pass") else 1
+    return rates["eval_per_trial"] * task.trials * (1 + 0.3 * (passes - 1))
+
+
+def dry_run(plan: Plan) -> str:
+    """A listing of every task, whether the store has it, and the remaining time."""
+    rates = _rates()
+    lines, todo = [], 0.0
+    counts = defaultdict(lambda: [0, 0])
+    for t in plan.all_tasks():
+        done = t.done()
+        kind = type(t).__name__.replace("Task", "").lower()
+        counts[kind][0 if done else 1] += 1
+        if not done:
+            todo += estimate(t, rates)
+        lines.append(f"{'done' if done else 'todo'}  {t.label}")
+    summary = ", ".join(f"{k}: {d} done / {n} to do" for k, (d, n) in counts.items())
+    workers = os.cpu_count() or 1
+    lines.append(f"# {summary}")
+    lines.append(f"# remaining: ~{todo / 60:.1f} min of task time, ~{todo / 60 / workers:.1f} min "
+                 f"on {workers} processes (rates: {json.dumps(rates)})")
+    return "\n".join(lines)
+
+
+# ------------------------------------------------------------------------- task functions
+
+
+def _worker_init(store: str) -> None:
+    os.environ["EFB_PIN_CACHE"] = store
+    import torch
+
+    torch.set_num_threads(1)
+
+
+def _do(task, store: str, *_deps):
+    """Run one task in a worker (the same function for the pool and for Ray)."""
+    _worker_init(store)
+    t0 = time.perf_counter()
+    if isinstance(task, EvalTask):
+        out = task.execute()
+    elif isinstance(task, TrainTask):
+        out = task.run()
+    else:
+        task.run()
+        out = {}
+    return {"task": task, "result": out, "seconds": time.perf_counter() - t0}
+
+
+# ------------------------------------------------------------------------- executors
+
+
+def run(
+    spec: StudySpec,
+    out: str | os.PathLike,
+    executor: str = "local",
+    workers: int | None = None,
+    ray_address: str | None = None,
+    store: str | os.PathLike | None = None,
+    progress: bool = True,
+    report: bool = True,
+    train: bool = True,
+) -> dict:
+    """Run ``spec`` and write its results, tables, figures and report into ``out``.
+
+    ``store`` is the content-addressed store (default: ``$EFB_PIN_CACHE`` or the user cache).
+    With ``train=False`` nothing is trained: only the evaluations of trainings the store
+    already holds are run (e.g. while the trainings run elsewhere); the report then covers
+    what is there and lists what is missing. Results, tables and the report are rewritten as
+    evaluations finish (at most once a minute) and once at the end, so an interrupted study
+    leaves the report of what it finished.
+    Returns ``{"plan": Plan, "docs": {eval key: document}, "missing": [...], "timings": {...}}``.
+    """
+    check_choice("executor", executor, EXECUTORS)
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
+        raise InvalidInput(f"workers={workers!r} must be an int >= 1")
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise InvalidInput(f"--out {out} exists and is not a folder")
+    from .cache import cache_dir
+
+    if store is not None:
+        os.environ["EFB_PIN_CACHE"] = str(Path(store).resolve())
+    store = str(cache_dir().resolve())
+    out.mkdir(parents=True, exist_ok=True)
+    plan = expand(spec)
+    workers = workers or os.cpu_count() or 1
+    t_start = time.perf_counter()
+    last_write = [time.perf_counter()]
+
+    def outputs(final: bool, stage_seconds=None) -> dict:
+        docs = {ev.key(): ev.execute() for ev in plan.evals if ev.done()}  # read back
+        missing = [ev.label for ev in plan.evals if not ev.done()]
+        timings = {"stages": dict(stage_seconds or {}),
+                   "wall_seconds": time.perf_counter() - t_start,
+                   "executor": executor, "workers": workers, "complete": not missing}
+        if report and (final or time.perf_counter() - last_write[0] > 60):
+            from .report import write_study_outputs
+
+            write_study_outputs(out, plan, docs, timings, missing)
+            last_write[0] = time.perf_counter()
+        return {"plan": plan, "docs": docs, "missing": missing, "timings": timings}
+
+    if executor == "local":
+        stage_seconds, measured = _run_local(plan, store, workers, progress, train, outputs)
+    else:
+        stage_seconds, measured = _run_ray(plan, store, workers, ray_address, progress, train)
+    _update_rates(measured)
+    return outputs(True, stage_seconds)
+
+
+def _update_rates(measured: dict) -> None:
+    from .._io import write_text_atomic
+    from .cache import cache_dir
+
+    if not measured:
+        return
+    rates = _rates()
+    for k, vals in measured.items():
+        if vals:
+            rates[k] = sum(vals) / len(vals)
+    write_text_atomic(cache_dir() / "rates.json", json.dumps(rates, indent=1) + "\n", overwrite=True)
+
+
+def _measure(measured: dict, task, seconds: float, result) -> None:
+    if isinstance(task, CollectTask):
+        measured["collect_per_demo"].append(seconds / task.n_demos)
+    elif isinstance(task, TrainTask) and result.get("seconds"):
+        measured[f"train_{task.network}_per_epoch"].append(result["seconds"] / task.epochs)
+    elif isinstance(task, EvalTask):
+        measured["eval_per_trial"].append(seconds / task.trials)
+
+
+class _Progress:
+    """The whole study's bar (weighted by estimated task time: its ETA is the study's) and
+    the current training's epoch bar (read from its run folder)."""
+
+    def __init__(self, plan: Plan, enabled: bool):
+        from tqdm.auto import tqdm
+
+        self.rates = _rates()
+        self.todo = {t: estimate(t, self.rates) for t in plan.all_tasks() if not t.done()}
+        total = sum(self.todo.values())
+        self.enabled = enabled
+        self.bar = tqdm(total=round(total), desc=f"study {plan.spec.name}", unit="s",
+                        disable=not enabled, position=0,
+                        bar_format="{l_bar}{bar}| {n:.0f}/{total:.0f} task-s [{elapsed}<{remaining}] {postfix}")
+        self.sub = tqdm(total=1, desc="current", disable=not enabled, position=1, leave=False)
+        self.running: list = []
+
+    def started(self, task) -> None:
+        self.running.append(task)
+
+    def finished(self, task) -> None:
+        if task in self.running:
+            self.running.remove(task)
+        self.bar.update(round(self.todo.pop(task, 0.0)))
+        self.bar.set_postfix_str(task.label[:60])
+
+    def poll(self) -> None:
+        if not self.enabled:
+            return
+        trains = [t for t in self.running if isinstance(t, TrainTask)]
+        if trains:
+            t = trains[0]
+            run_dir, _ = t.status()
+            epoch = 0
+            try:
+                epoch = json.loads((run_dir / "last.json").read_text()).get("epoch", 0)
+            except (OSError, ValueError, TypeError, AttributeError):
+                pass
+            self.sub.reset(total=t.epochs)
+            self.sub.update(epoch)
+            self.sub.set_description(t.label[:50])
+        elif self.running:
+            self.sub.reset(total=len(self.running))
+            self.sub.set_description(f"{len(self.running)} running: {self.running[0].label[:40]}")
+
+    def close(self) -> None:
+        self.sub.close()
+        self.bar.close()
+
+
+def _run_local(plan: Plan, store: str, workers: int, progress: bool, train: bool = True,
+               outputs=None):
+    import multiprocessing as mp
+
+    measured = defaultdict(list)
+    stage_seconds: dict[str, float] = defaultdict(float)
+    prog = _Progress(plan, progress)
+    # spawn, not fork: torch and OpenMP do not survive a fork of a process that used them
+    ctx = mp.get_context("spawn")
+    os.environ["EFB_PIN_CACHE"] = store
+    max_trainings = max(1, workers // plan.spec.train_threads)
+    try:
+        with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_worker_init,
+                                 initargs=(store,)) as pool:
+            running: dict = {}
+
+            def submit(task):
+                prog.started(task)
+                running[pool.submit(_do, task, store)] = task
+
+            def drain(until_empty: bool, on_done=None):
+                while running:
+                    done, _ = wait(list(running), timeout=2.0, return_when=FIRST_COMPLETED)
+                    prog.poll()
+                    for f in done:
+                        task = running.pop(f)
+                        res = f.result()  # a failed task stops the study with its error
+                        kind = type(task).__name__.replace("Task", "").lower()
+                        stage_seconds[kind] += res["seconds"]
+                        _measure(measured, task, res["seconds"], res["result"])
+                        prog.finished(task)
+                        if on_done:
+                            on_done(task)
+                        if isinstance(task, EvalTask) and outputs is not None:
+                            outputs(False, stage_seconds)
+                    if not until_empty and done:
+                        return
+
+            for t in [*plan.collects, *plan.records]:
+                if not t.done():
+                    submit(t)
+            drain(True)
+            evals_of = defaultdict(list)
+            for ev in plan.evals:
+                evals_of[ev.train].append(ev)
+            pending_trains = [t for t in plan.trains if not t.done()] if train else []
+            ready = [ev for t in plan.trains if t.done() for ev in evals_of[t] if not ev.done()]
+
+            def after(task):
+                if isinstance(task, TrainTask):
+                    ready.extend(ev for ev in evals_of[task] if not ev.done())
+
+            while pending_trains or ready or running:
+                # evaluations first: they take seconds and their results are what users read
+                while ready and len(running) < workers:
+                    submit(ready.pop(0))
+                n_train = sum(isinstance(t, TrainTask) for t in running.values())
+                while pending_trains and n_train < max_trainings and len(running) < workers:
+                    submit(pending_trains.pop(0))
+                    n_train += 1
+                if running:
+                    drain(False, after)
+    finally:
+        prog.close()
+    return dict(stage_seconds), measured
+
+
+def _run_ray(plan: Plan, store: str, workers: int, address: str | None, progress: bool,
+             train: bool = True):
+    try:
+        import ray
+    except ImportError as exc:
+        raise InvalidInput(
+            "executor='ray' needs Ray: pip install 'efb_pin[ray]' (or pip install ray)"
+        ) from exc
+    measured = defaultdict(list)
+    stage_seconds: dict[str, float] = defaultdict(float)
+    started_here = not ray.is_initialized()
+    if started_here:
+        env = {"env_vars": {"EFB_PIN_CACHE": store}}
+        if address:
+            ray.init(address=address, runtime_env=env, log_to_driver=False)
+        else:
+            ray.init(num_cpus=workers, runtime_env=env, include_dashboard=False,
+                     log_to_driver=False)
+    prog = _Progress(plan, progress)
+    try:
+        one = ray.remote(num_cpus=1)(_do)
+        trainer = ray.remote(num_cpus=plan.spec.train_threads)(_do)
+        refs: dict = {}
+        data_refs = [one.remote(t, store) for t in [*plan.collects, *plan.records] if not t.done()]
+        train_ref = {}
+        for t in plan.trains:
+            if not t.done() and train:
+                train_ref[t] = trainer.remote(t, store, *data_refs)
+                refs[train_ref[t]] = t
+                prog.started(t)
+        for ev in plan.evals:
+            if not ev.done() and (ev.train in train_ref or ev.train.done()):
+                deps = [train_ref[ev.train]] if ev.train in train_ref else data_refs
+                refs[one.remote(ev, store, *deps)] = ev
+                prog.started(ev)
+        ray.get(data_refs)
+        pending = list(refs)
+        while pending:
+            done, pending = ray.wait(pending, num_returns=1, timeout=2.0)
+            prog.poll()
+            for r in done:
+                res = ray.get(r)
+                task = refs[r]
+                kind = type(task).__name__.replace("Task", "").lower()
+                stage_seconds[kind] += res["seconds"]
+                _measure(measured, task, res["seconds"], res["result"])
+                prog.finished(task)
+    finally:
+        prog.close()
+        if started_here:
+            ray.shutdown()
+    return dict(stage_seconds), measured

@@ -1,0 +1,330 @@
+"""A study as data: what to collect, train and run, from a TOML file or a named preset.
+
+A :class:`StudySpec` holds the shared data settings (the training character, how many
+demonstrations, the collection seed, recordings per character) and a list of
+:class:`Part`\\ s. Each part is a full product: networks × upper contents × training timings ×
+training seeds (the trainings), × characters × recordings × run variants (the cells), each
+run ``trials`` times. Parts share whatever tasks they have in common (a training used by the
+main table and by an ablation is trained once).
+
+TOML layout (every key optional except the parts' names; defaults are the paper's)::
+
+    name = "my-study"
+    train_char = "A"
+    n_demos = 7             # demonstrations of train_char: the last n_val validate
+    n_val = 2
+    collection_seed = 0
+    recordings = 3          # upper-layer recordings per character (indices 100, 101, ...)
+    trials = 5
+    epochs = 1000
+    train_threads = 1       # torch threads of each training (recorded; results depend on it)
+    precision = "float32"
+
+    [[part]]
+    name = "main"
+    networks = ["mlp", "lstm"]
+    contents = ["theta,dtheta,tau"]
+    train_timings = ["paper"]
+    seeds = [0, 1, 2]
+    characters = ["A", "4", "B"]
+    [[part.run]]            # run variants; feedback = false is the conventional model
+    feedback = false
+    [[part.run]]
+    feedback = true
+    reading = "previous"
+    gain = 1.0
+    timing = "train"        # "train" (the network's own), or a name of TIMINGS
+"""
+
+from __future__ import annotations
+
+import tomllib
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+
+from ..characters import SUPPORTED_CHARACTERS
+from ..errors import InvalidInput, check_choice
+from ..hierarchy.error_feedback import READINGS
+from ..hierarchy.upper_layer import TIMINGS
+from ..learning.data import UPPER_CONTENTS
+from ..learning.models import MODEL_KINDS
+
+__all__ = ["PRESETS", "Part", "RunVariant", "StudySpec", "load_spec"]
+
+PRECISIONS = ("float32",)
+
+
+def _int(name: str, v, lo: int = 0) -> int:
+    if isinstance(v, bool) or not isinstance(v, int) or v < lo:
+        raise InvalidInput(f"{name}={v!r} must be an integer >= {lo}")
+    return v
+
+
+def _list(name: str, v, choices=None, kind=str) -> tuple:
+    if not isinstance(v, (list, tuple)) or not v:
+        raise InvalidInput(f"{name}={v!r} must be a non-empty list")
+    out = []
+    for x in v:
+        if kind is int:
+            out.append(_int(f"{name}[...]", x))
+        else:
+            if not isinstance(x, str):
+                raise InvalidInput(f"{name} holds {x!r}; expected strings")
+            if choices is not None:
+                check_choice(name, x, choices)
+            out.append(x)
+    if len(set(out)) != len(out):
+        raise InvalidInput(f"{name}={list(v)!r} lists a value twice")
+    return tuple(out)
+
+
+@dataclass(frozen=True)
+class RunVariant:
+    """One way of running a trained lower layer (a column of a table).
+
+    Attributes:
+        feedback: apply the error feedback.
+        reading: the reading of f̂(k+1) (:data:`~efb_pin.hierarchy.error_feedback.READINGS`).
+        gain: feedback gain g.
+        timing: ``"train"`` (the network's own training timing) or a name of
+            :data:`~efb_pin.hierarchy.upper_layer.TIMINGS` (the upper layer's timing at run time).
+    """
+
+    feedback: bool = True
+    reading: str = "previous"
+    gain: float = 1.0
+    timing: str = "train"
+
+    def __post_init__(self):
+        if not isinstance(self.feedback, bool):
+            raise InvalidInput(f"run.feedback={self.feedback!r} must be true or false")
+        check_choice("run.reading", self.reading, READINGS)
+        check_choice("run.timing", self.timing, ("train", *TIMINGS))
+        g = self.gain
+        if isinstance(g, bool) or not isinstance(g, (int, float)) or not (g == g) or abs(g) == float("inf"):
+            raise InvalidInput(f"run.gain={g!r} must be a finite number")
+        object.__setattr__(self, "gain", float(g))
+
+    @property
+    def label(self) -> str:
+        """Short label: ``w/o`` or ``w/ previous g=1`` (plus the timing when not the network's)."""
+        s = "w/o" if not self.feedback else f"w/ {self.reading} g={self.gain:g}"
+        return s if self.timing == "train" else f"{s} [{self.timing}]"
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class Part:
+    """A product of trainings and cells (see the module docstring)."""
+
+    name: str
+    networks: tuple[str, ...] = ("mlp", "lstm")
+    contents: tuple[str, ...] = ("theta,dtheta,tau",)
+    train_timings: tuple[str, ...] = ("paper",)
+    seeds: tuple[int, ...] = (0, 1, 2)
+    characters: tuple[str, ...] = ("A", "4", "B")
+    runs: tuple[RunVariant, ...] = (RunVariant(feedback=False), RunVariant(feedback=True))
+    recordings: int | None = None  # None: the study's
+    trials: int | None = None  # None: the study's
+
+    def __post_init__(self):
+        if not isinstance(self.name, str) or not self.name.isidentifier():
+            raise InvalidInput(f"part name={self.name!r} must be an identifier (letters, digits, _)")
+        object.__setattr__(self, "networks", _list("networks", self.networks, MODEL_KINDS))
+        object.__setattr__(self, "contents", _list("contents", self.contents, UPPER_CONTENTS))
+        object.__setattr__(self, "train_timings", _list("train_timings", self.train_timings, TIMINGS))
+        object.__setattr__(self, "seeds", _list("seeds", self.seeds, kind=int))
+        object.__setattr__(
+            self, "characters", _list("characters", self.characters, sorted(SUPPORTED_CHARACTERS))
+        )
+        runs = tuple(self.runs)
+        if not runs or not all(isinstance(r, RunVariant) for r in runs):
+            raise InvalidInput(f"part {self.name!r}: runs must be a non-empty list of run variants")
+        if len(set(runs)) != len(runs):
+            raise InvalidInput(f"part {self.name!r} lists a run variant twice")
+        object.__setattr__(self, "runs", runs)
+        if self.recordings is not None:
+            _int(f"part {self.name!r} recordings", self.recordings, 1)
+        if self.trials is not None:
+            _int(f"part {self.name!r} trials", self.trials, 1)
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["runs"] = [r.to_dict() for r in self.runs]
+        for k in ("networks", "contents", "train_timings", "seeds", "characters"):
+            d[k] = list(d[k])
+        return d
+
+
+@dataclass(frozen=True)
+class StudySpec:
+    """The whole study (see the module docstring for the fields)."""
+
+    name: str = "study"
+    train_char: str = "A"
+    n_demos: int = 7
+    n_val: int = 2
+    collection_seed: int = 0
+    recordings: int = 3
+    trials: int = 5
+    epochs: int = 1000
+    train_threads: int = 1
+    precision: str = "float32"
+    parts: tuple[Part, ...] = field(default_factory=tuple)
+
+    def __post_init__(self):
+        if not isinstance(self.name, str) or not self.name:
+            raise InvalidInput(f"study name={self.name!r} must be a non-empty string")
+        check_choice("train_char", self.train_char, sorted(SUPPORTED_CHARACTERS))
+        _int("n_demos", self.n_demos, 2)
+        _int("n_val", self.n_val, 1)
+        if self.n_val >= self.n_demos:
+            raise InvalidInput(
+                f"n_val={self.n_val} must be smaller than n_demos={self.n_demos} (the rest train)"
+            )
+        _int("collection_seed", self.collection_seed)
+        _int("recordings", self.recordings, 1)
+        _int("trials", self.trials, 1)
+        _int("epochs", self.epochs, 1)
+        _int("train_threads", self.train_threads, 1)
+        check_choice("precision", self.precision, PRECISIONS)
+        parts = tuple(self.parts)
+        if not parts or not all(isinstance(p, Part) for p in parts):
+            raise InvalidInput("a study needs at least one [[part]]")
+        names = [p.name for p in parts]
+        if len(set(names)) != len(names):
+            raise InvalidInput(f"part names {names} must be distinct")
+        object.__setattr__(self, "parts", parts)
+
+    def part_recordings(self, part: Part) -> int:
+        return part.recordings if part.recordings is not None else self.recordings
+
+    def part_trials(self, part: Part) -> int:
+        return part.trials if part.trials is not None else self.trials
+
+    def to_dict(self) -> dict:
+        d = {k: getattr(self, k) for k in self.__dataclass_fields__ if k != "parts"}
+        d["parts"] = [p.to_dict() for p in self.parts]
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict, where: str = "specification") -> StudySpec:
+        """Build from the TOML layout of the module docstring; unknown keys are errors."""
+        if not isinstance(d, dict):
+            raise InvalidInput(f"{where}: expected a table, got {type(d).__name__}")
+        d = dict(d)
+        raw_parts = d.pop("part", d.pop("parts", None))
+        top = set(cls.__dataclass_fields__) - {"parts"}
+        extra = sorted(set(d) - top)
+        if extra:
+            raise InvalidInput(f"{where}: unknown keys {extra}; valid keys: {sorted(top)} and [[part]]")
+        if not isinstance(raw_parts, list) or not raw_parts:
+            raise InvalidInput(f"{where}: needs at least one [[part]] table")
+        parts = []
+        part_keys = set(Part.__dataclass_fields__) - {"runs"}
+        for i, p in enumerate(raw_parts):
+            if not isinstance(p, dict):
+                raise InvalidInput(f"{where}: part {i} is a {type(p).__name__}, expected a table")
+            p = dict(p)
+            runs = p.pop("run", p.pop("runs", None))
+            extra = sorted(set(p) - part_keys)
+            if extra:
+                raise InvalidInput(
+                    f"{where}: part {p.get('name', i)!r} has unknown keys {extra}; valid: "
+                    f"{sorted(part_keys)} and [[part.run]]"
+                )
+            if "name" not in p:
+                raise InvalidInput(f"{where}: part {i} needs a name")
+            if runs is not None:
+                if not isinstance(runs, list):
+                    raise InvalidInput(f"{where}: part {p['name']!r}: run must be a list of tables")
+                rv = []
+                run_keys = set(RunVariant.__dataclass_fields__)
+                for r in runs:
+                    if not isinstance(r, dict) or set(r) - run_keys:
+                        raise InvalidInput(
+                            f"{where}: part {p['name']!r}: run {r!r} must be a table with keys "
+                            f"among {sorted(run_keys)}"
+                        )
+                    rv.append(RunVariant(**r))
+                p["runs"] = tuple(rv)
+            try:
+                parts.append(Part(**p))
+            except TypeError as exc:
+                raise InvalidInput(f"{where}: part {p.get('name')!r}: {exc}") from exc
+        try:
+            return cls(parts=tuple(parts), **d)
+        except TypeError as exc:
+            raise InvalidInput(f"{where}: {exc}") from exc
+
+
+_OFF = RunVariant(feedback=False)
+_ON = RunVariant(feedback=True)
+
+PAPER = StudySpec(
+    name="paper",
+    parts=(
+        # The main table: A learned, 4 and B not; MLP and LSTM; without / with feedback.
+        Part("main"),
+        # Preliminary: which upper-layer content, on the learned 'A', both networks.
+        Part("preliminary", contents=("theta", "theta,dtheta", "theta,dtheta,tau"), seeds=(0,),
+             characters=("A",)),
+        # Ablations (MLP, seed 0): the next-step timing, training on the sliding horizon,
+        # running a held-trained network on a sliding horizon, and the three readings.
+        Part(
+            "ablation",
+            networks=("mlp",),
+            train_timings=("paper", "sliding", "next-step"),
+            seeds=(0,),
+            runs=(
+                _OFF,
+                _ON,
+                RunVariant(reading="literal"),
+                RunVariant(reading="two_pass"),
+                RunVariant(feedback=False, timing="sliding"),
+                RunVariant(timing="sliding"),
+            ),
+        ),
+    ),
+)
+"""The paper's study on its own timing (H = R = 10 network steps), issue-by-issue as the
+README's tables show it."""
+
+SMOKE = StudySpec(
+    name="smoke",
+    n_demos=3,
+    n_val=1,
+    recordings=1,
+    trials=2,
+    epochs=3,
+    parts=(
+        Part("main", seeds=(0,), characters=("A", "4")),
+        Part("preliminary", networks=("mlp",), contents=("theta",), seeds=(0,), characters=("A",)),
+    ),
+)
+"""Every stage, tiny: a test runs it (and runs it on Ray)."""
+
+PRESETS: dict[str, StudySpec] = {"paper": PAPER, "smoke": SMOKE}
+
+
+def load_spec(preset: str | None = None, path: str | Path | None = None) -> StudySpec:
+    """A spec by preset name or from a TOML file (exactly one of the two)."""
+    if (preset is None) == (path is None):
+        raise InvalidInput("give exactly one of a preset name or a specification file")
+    if preset is not None:
+        check_choice("preset", preset, PRESETS)
+        return PRESETS[preset]
+    p = Path(path)
+    if not p.is_file():
+        raise InvalidInput(f"study specification {p} is not a file")
+    try:
+        data = tomllib.loads(p.read_text(encoding="utf-8"))
+    except (UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+        raise InvalidInput(f"study specification {p} is not valid TOML: {exc}") from exc
+    return StudySpec.from_dict(data, where=str(p))
+
+
+def with_name(spec: StudySpec, name: str) -> StudySpec:
+    return replace(spec, name=name)

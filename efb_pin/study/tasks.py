@@ -1,0 +1,288 @@
+"""The study's tasks: collect → train → evaluate, each stored content-addressed.
+
+Every task is a small frozen dataclass (picklable: it crosses process and Ray boundaries)
+with a ``run()`` that computes its output into the store (``$EFB_PIN_CACHE``) or finds it
+there, and a ``done()`` that says whether it is there. Outputs:
+
+* :class:`CollectTask` — the training demonstrations of a character (HDF5).
+* :class:`RecordTask` — one upper-layer recording (a bilateral demonstration, index ≥ 100).
+* :class:`TrainTask` — a trained lower layer (run folder), keyed by the data's hash, the
+  settings, the thread count and the training algorithm's version.
+* :class:`EvalTask` — one (training, character, recording, run variant) cell-part: ``trials``
+  autonomous trials, stored as ``eval/<key>.json`` (per-trial metrics and every setting) and
+  ``eval/<key>.npz`` (the traces of the first trial, for the figures).
+
+Evaluation keys hash the training key, the recording's data hash, the run settings, the trial
+seeds, the metrics' version and :data:`~efb_pin.hierarchy.runtime.RUNTIME_VERSION` (pinned by
+``tests/test_golden.py``), not source paths: code can move without re-running the study.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .._io import write_bytes_atomic, write_text_atomic
+from .spec import RunVariant
+
+__all__ = ["TRIAL_SEED", "CollectTask", "EvalTask", "RecordTask", "TrainTask"]
+
+TRIAL_SEED = 1000
+"""Trial i of every cell uses seed TRIAL_SEED + i: without and with feedback are paired."""
+
+EVAL_VERSION = "1"
+"""Version of what an evaluation document holds (the metrics, pen widths, traces)."""
+
+
+_MEMO: dict = {}  # store path -> loaded demonstrations / recording, per process
+
+
+def _hash(*items) -> str:
+    return hashlib.sha256(json.dumps(items, sort_keys=True).encode()).hexdigest()[:16]
+
+
+@dataclass(frozen=True)
+class CollectTask:
+    """The training demonstrations of ``char``: ``n_demos`` by collection seed ``seed``."""
+
+    char: str
+    n_demos: int
+    seed: int
+
+    @property
+    def label(self) -> str:
+        return f"collect {self.char} x{self.n_demos}"
+
+    def done(self) -> bool:
+        from . import cache
+
+        return cache.demonstrations_path(self.char, self.n_demos, self.seed).exists()
+
+    def run(self):
+        from . import cache
+
+        path = str(cache.demonstrations_path(self.char, self.n_demos, self.seed))
+        if path not in _MEMO:  # tasks ask for the same data many times: load it once
+            _MEMO[path] = cache.demonstrations(self.char, self.n_demos, self.seed, progress=False)
+        return _MEMO[path]
+
+
+@dataclass(frozen=True)
+class RecordTask:
+    """Upper-layer recording ``index`` of ``char`` (collection seed ``seed``)."""
+
+    char: str
+    seed: int
+    index: int
+
+    @property
+    def label(self) -> str:
+        return f"record {self.char} #{self.index}"
+
+    def done(self) -> bool:
+        from . import cache
+
+        return cache.upper_recording_path(self.char, self.seed, self.index).exists()
+
+    def run(self):
+        from . import cache
+
+        path = str(cache.upper_recording_path(self.char, self.seed, self.index))
+        if path not in _MEMO:
+            _MEMO[path] = cache.upper_recording(self.char, self.seed, index=self.index)
+        return _MEMO[path]
+
+
+@dataclass(frozen=True)
+class TrainTask:
+    """A lower layer: ``network`` with upper ``content`` and training ``timing``, ``seed``."""
+
+    data: CollectTask
+    network: str
+    content: str
+    timing: str
+    seed: int
+    epochs: int
+    threads: int
+    n_val: int
+
+    @property
+    def label(self) -> str:
+        return f"train {self.network} [{self.content}] {self.timing} seed {self.seed}"
+
+    def recipe(self):
+        from ..hierarchy.upper_layer import get_timing
+        from ..learning.data import Recipe
+
+        t = get_timing(self.timing)
+        return Recipe(epochs=self.epochs, horizon=t.horizon, refresh=t.refresh)
+
+    def status(self) -> tuple[Path | None, bool]:
+        """``(run folder, finished?)``; (None, False) while its data is not collected."""
+        from . import cache
+
+        if self not in _MEMO:
+            if not self.data.done():
+                return None, False
+            demos = self.data.run()
+            _MEMO[self] = cache.training_status(
+                demos, self.network, self.content, self.recipe(), self.seed, self.threads,
+                self.n_val)[0]
+        run_dir = _MEMO[self]
+        return run_dir, cache.training_finished(run_dir, self.epochs)
+
+    def done(self) -> bool:
+        return self.status()[1]
+
+    def key(self) -> str:
+        run_dir, _ = self.status()
+        if run_dir is None:
+            raise RuntimeError(f"{self.label}: its data is not collected yet")
+        return run_dir.name
+
+    def run(self) -> dict:
+        """Train (or find) the lower layer; returns a summary of the run."""
+        from . import cache
+
+        t0 = time.perf_counter()
+        was_done = self.done()
+        demos = self.data.run()
+        lower, run_dir = cache.lower_layer(
+            demos, self.network, self.content, seed=self.seed, progress=False,
+            recipe=self.recipe(), threads=self.threads, n_val=self.n_val,
+        )
+        return {
+            "key": run_dir.name,
+            "run_dir": str(run_dir),
+            "best_epoch": lower.config.get("epoch"),
+            "val_loss": lower.config.get("val_loss"),
+            "seconds": None if was_done else time.perf_counter() - t0,
+        }
+
+
+def run_settings(run: RunVariant):
+    """The :class:`~efb_pin.hierarchy.runtime.RunSettings` of a run variant."""
+    from ..hierarchy.runtime import RunSettings
+    from ..hierarchy.upper_layer import get_timing
+
+    kw = {}
+    if run.timing != "train":
+        t = get_timing(run.timing)
+        kw = {"horizon": t.horizon, "refresh": t.refresh}
+    return RunSettings(feedback=run.feedback, feedback_mode=run.reading, feedback_gain=run.gain, **kw)
+
+
+@dataclass(frozen=True)
+class EvalTask:
+    """``trials`` autonomous trials of a trained lower layer writing one recording."""
+
+    train: TrainTask
+    record: RecordTask
+    run: RunVariant
+    trials: int
+
+    @property
+    def label(self) -> str:
+        t = self.train
+        return (f"run {t.network}[{t.content}] {t.timing} s{t.seed} {self.record.char}"
+                f"#{self.record.index} {self.run.label}")
+
+    def key(self) -> str:
+        from ..hierarchy.runtime import RUNTIME_VERSION
+        from ..learning.data import data_hash
+
+        memo = ("eval", self)
+        if memo not in _MEMO:
+            rec = self.record.run()
+            _MEMO[memo] = _hash("eval", EVAL_VERSION, self.train.key(), data_hash([rec]),
+                                self.run.to_dict(), self.trials, TRIAL_SEED, RUNTIME_VERSION)
+        return _MEMO[memo]
+
+    def paths(self) -> tuple[Path, Path]:
+        from .cache import cache_dir
+
+        k = self.key()
+        d = cache_dir() / "eval"
+        return d / f"{k}.json", d / f"{k}.npz"
+
+    def done(self) -> bool:
+        if not (self.train.done() and self.record.done()):
+            return False
+        js, npz = self.paths()
+        return js.exists() and npz.exists()
+
+    def execute(self) -> dict:
+        """Run the trials (or read them from the store); returns the stored document."""
+        js, npz = self.paths()
+        if js.exists() and npz.exists():
+            return json.loads(js.read_text())
+        from ..learning.evaluate import evaluate
+        from ..learning.train import load_lower_layer
+
+        run_dir, done = self.train.status()
+        if not done:
+            raise RuntimeError(f"{self.label}: its training is not finished")
+        lower = load_lower_layer(run_dir)
+        rec = self.record.run()
+        settings = run_settings(self.run)
+        t0 = time.perf_counter()
+        ev = evaluate(lower, rec, settings, self.trials, seed=TRIAL_SEED)
+        seconds = time.perf_counter() - t0
+        first = ev.first_run
+        doc = {
+            "format": "efb_pin.study.eval",
+            "version": EVAL_VERSION,
+            "key": js.stem,
+            "training": {**asdict(self.train), "key": run_dir.name,
+                         "best_epoch": lower.config.get("epoch"),
+                         "val_loss": lower.config.get("val_loss")},
+            "character": self.record.char,
+            "recording": self.record.index,
+            "run": self.run.to_dict(),
+            "settings": settings.to_dict(),
+            "timing": first.timing.to_dict(),
+            "trial_seeds": [TRIAL_SEED + i for i in range(self.trials)],
+            "trials": ev.trials,
+            "summary": ev.summary,
+            "seconds": seconds,
+        }
+        from ..learning.data import USED_JOINTS
+
+        used = list(USED_JOINTS)
+        arrays = {
+            "pen_xy": first.pen_xy.astype(np.float32),
+            "ink": first.ink,
+            "theta": first.theta[:, used].astype(np.float32),
+            "upper_pen_xy": rec.pen_xy.astype(np.float32),
+            "upper_ink": rec.ink,
+            "upper_theta": rec.follower.theta[:, used].astype(np.float32),
+            "correction": np.asarray(first.calls["correction"], dtype=np.float32),
+        }
+        import io
+
+        buf = io.BytesIO()
+        np.savez_compressed(buf, **arrays)
+        write_bytes_atomic(npz, buf.getvalue(), overwrite=True)
+        text = json.dumps(_strict(doc), indent=1, allow_nan=False)
+        write_text_atomic(js, text + "\n", overwrite=True)
+        return doc
+
+
+def _strict(obj):
+    """A JSON-safe copy: non-finite floats become None (JSON has no inf or NaN)."""
+    if isinstance(obj, dict):
+        return {k: _strict(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_strict(v) for v in obj]
+    if isinstance(obj, (float, np.floating)):
+        return float(obj) if np.isfinite(obj) else None
+    if isinstance(obj, np.integer):
+        return int(obj)
+    if isinstance(obj, np.ndarray):
+        return _strict(obj.tolist())
+    return obj
