@@ -33,10 +33,65 @@ import numpy as np
 from ..errors import InvalidInput, check_choice
 from .upper_layer import ReplayedUpperLayer
 
-__all__ = ["READINGS", "ErrorFeedback", "correction_spectrum"]
+__all__ = ["LAWS", "READINGS", "ErrorFeedback", "FeedbackLaw", "correction_spectrum"]
 
 READINGS = ("previous", "literal", "two_pass")
 """Readings of the prediction f̂(k+1) in the paper's formula (see the module docstring)."""
+
+LAWS = ("p", "pi", "pid")
+"""Feedback laws on the error e_k: the paper's proportional one, and PI / PID."""
+
+
+@dataclass(frozen=True)
+class FeedbackLaw:
+    """The control law turning the error e_k = f_upper − f̂ (per channel) into the correction.
+
+    Discrete, on network steps of ``ts`` seconds (0.02 s)::
+
+        P:    c_k = kp·e_k                                    (the paper: kp = 1)
+        PI:   I_k = clamp(I_{k-1} + ts·e_k, ±windup·σ/ki),    c_k = kp·e_k + ki·I_k
+        PID:  D_k = a·D_{k-1} + (1 − a)·(e_k − e_{k-1})/ts,   a = exp(−ts·d_cutoff)
+              c_k = kp·e_k + ki·I_k + kd·D_k
+
+    The integral is clamped (anti-windup) so that ki·I never exceeds ``windup`` training
+    standard deviations σ of its channel; the derivative is low-passed at ``d_cutoff`` and
+    starts at zero (no kick at the first step).
+
+    Attributes:
+        law: one of :data:`LAWS`.  kp [-], ki [1/s], kd [s]: the gains.
+        windup: integral clamp in training standard deviations.
+        d_cutoff: derivative low-pass [rad/s].  ts: network period [s].
+    """
+
+    law: str = "p"
+    kp: float = 1.0
+    ki: float = 0.0
+    kd: float = 0.0
+    windup: float = 1.0
+    d_cutoff: float = 50.0
+    ts: float = 0.02
+
+    def __post_init__(self):
+        check_choice("feedback law", self.law, LAWS)
+        for name in ("kp", "ki", "kd", "windup", "d_cutoff", "ts"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) or not np.isfinite(v):
+                raise InvalidInput(f"feedback {name}={v!r} must be a finite number")
+            object.__setattr__(self, name, float(v))
+        if self.windup <= 0 or self.d_cutoff <= 0 or self.ts <= 0:
+            raise InvalidInput(
+                f"feedback windup={self.windup}, d_cutoff={self.d_cutoff} rad/s and ts={self.ts} s "
+                "must be positive"
+            )
+        if self.law == "p" and (self.ki or self.kd):
+            raise InvalidInput(f"law 'p' takes no ki/kd (got ki={self.ki}, kd={self.kd}); use 'pi' or 'pid'")
+        if self.law == "pi" and self.kd:
+            raise InvalidInput(f"law 'pi' takes no kd (got kd={self.kd}); use 'pid'")
+
+    @property
+    def zero(self) -> bool:
+        """True when the law never corrects (all gains zero)."""
+        return self.kp == 0.0 and self.ki == 0.0 and self.kd == 0.0
 
 
 @dataclass
@@ -68,6 +123,10 @@ class ErrorFeedback:
         gain: g, the gain on the error (1 in the paper). 0, or ``enabled=False``, gives the
             conventional hierarchical model (the input is f_upper(k+10) alone).
         enabled: apply the correction.
+        law: a :class:`FeedbackLaw` for PI / PID (its ``kp`` replaces ``gain``); None: the
+            paper's proportional law with ``gain``.
+        scale: (n_upper,) training standard deviations of the channels (the PI/PID
+            anti-windup clamp is in these units); needed for the "pi" and "pid" laws.
 
     Use: ``f_in = fb.lower_input(j, f_j, lower).f_in``, call the lower layer with it, then
     ``fb.observe(f_hat)`` with the follower state it predicted for step j+1.
@@ -79,25 +138,57 @@ class ErrorFeedback:
         reading: str = "previous",
         gain: float = 1.0,
         enabled: bool = True,
+        law: FeedbackLaw | None = None,
+        scale: np.ndarray | None = None,
     ):
         check_choice("reading", reading, READINGS)
         ok = isinstance(gain, (int, float, np.integer, np.floating)) and not isinstance(gain, bool)
         if not ok or not np.isfinite(gain):
             raise InvalidInput(f"feedback gain={gain!r} must be a finite number")
+        if law is not None and not isinstance(law, FeedbackLaw):
+            raise InvalidInput(f"law must be a FeedbackLaw, got {type(law).__name__}")
         self.upper = upper
         self.reading = reading
-        self.gain = float(gain)
+        self.law = law if law is not None else FeedbackLaw("p", kp=float(gain))
+        self.gain = self.law.kp
         self.enabled = bool(enabled)
         self._channels = list(upper.channels)
+        if self.law.law != "p":
+            sc = None if scale is None else np.asarray(scale, dtype=np.float64)
+            if sc is None or sc.shape != (len(self._channels),) or not np.all(np.isfinite(sc) & (sc > 0)):
+                raise InvalidInput(
+                    f"law {self.law.law!r} needs scale: {len(self._channels)} positive training stds"
+                )
+            self._i_max = self.law.windup * sc / self.law.ki if self.law.ki else None
         self._prediction: np.ndarray | None = None  # f̂ for the coming step, upper channels
+        self.reset()
 
     def reset(self) -> None:
-        """Forget the last prediction (start of a run)."""
+        """Forget the last prediction and the law's memory (start of a run)."""
         self._prediction = None
+        self._integral = 0.0
+        self._derivative = 0.0
+        self._last_error: np.ndarray | None = None
 
     @property
     def active(self) -> bool:
-        return self.enabled and self.gain != 0.0
+        return self.enabled and not self.law.zero
+
+    def _correct(self, error: np.ndarray) -> np.ndarray:
+        law = self.law
+        if law.law == "p":
+            return law.kp * error  # the paper's law (kept as the one expression: golden runs)
+        c = law.kp * error
+        if law.ki:
+            self._integral = np.clip(self._integral + law.ts * error, -self._i_max, self._i_max)
+            c = c + law.ki * self._integral
+        if law.law == "pid":
+            if self._last_error is not None:
+                a = np.exp(-law.ts * law.d_cutoff)
+                self._derivative = a * self._derivative + (1 - a) * (error - self._last_error) / law.ts
+            self._last_error = error
+            c = c + law.kd * self._derivative
+        return c
 
     def lower_input(self, j: int, f_j: np.ndarray, lower) -> FeedbackStep:
         """The upper-layer input for network step ``j`` given the current follower state
@@ -116,7 +207,7 @@ class ErrorFeedback:
         else:
             reference = self.upper.state(j if self.reading == "previous" else j + 1)
             prediction = reference if self._prediction is None else self._prediction
-        correction = self.gain * (reference - prediction)
+        correction = self._correct(reference - prediction)
         return FeedbackStep(target, reference, prediction, correction, target + correction)
 
     def observe(self, f_hat: np.ndarray) -> None:

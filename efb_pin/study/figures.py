@@ -55,19 +55,26 @@ __all__ = [
 ]
 
 #: The figures :func:`write_figures` writes, in order (each as ``<name>.png`` and ``<name>.svg``).
-FIGURE_NAMES = ("drawings", "bars_iou", "bars_angular", "joint_traces", "loss_curves")
+FIGURE_NAMES = ("drawings", "bars_iou", "bars_angular", "iou_vs_pen", "joint_traces",
+                "loss_curves")
 
 #: A title per figure (the report's headings).
 TITLES = {
     "drawings": "Drawings",
     "bars_iou": "IoU (2 mm pen)",
     "bars_angular": "Angular error",
+    "iou_vs_pen": "IoU against pen width",
     "joint_traces": "Joint angles J1, J2, J4",
     "loss_curves": "Training and validation loss",
 }
 
 #: A caption per figure (the report shows them under the images).
 CAPTIONS = {
+    "iou_vs_pen": (
+        "IoU of the robot's ink against the upper layer's at pen widths of 1 to 6 mm (mean "
+        "over all trials of all seeds and recordings; dashed without, solid with feedback). "
+        "The paper's images came from a camera: the 2 mm pen of the tables is our assumption."
+    ),
     "drawings": (
         "Autonomous drawings of the first trial: the robot's ink (black) over the upper "
         "layer's drawing (light red), 2 mm pen, IoU (2 mm) of that trial in the corner. "
@@ -547,6 +554,46 @@ def _bars(parts: dict, metric: str, ylabel: str) -> tuple[Any, dict]:
     return fig, info
 
 
+def _iou_vs_pen(parts: dict) -> tuple[Any, dict]:
+    part, setup, docs = _comparison_docs(parts)
+    nets, chars = _axes_of(docs)
+    curves: dict[tuple[str, str, bool], dict[float, list[float]]] = {}
+    for d in docs:
+        k = (str(_training(d).get("network", "?")), str(d.get("character", "?")), _feedback_of(d))
+        for t in d.get("trials") or []:
+            for w, v in ((t.get("iou_by_width_mm") or {}) if isinstance(t, dict) else {}).items():
+                v = _finite(v)
+                if v is not None:
+                    curves.setdefault(k, {}).setdefault(float(w), []).append(v)
+    info: dict = {"part": part, "lines": {}}
+    if not curves:
+        info["note"] = "no IoU by pen width in the documents"
+        return _empty_figure("IoU against pen width: no data"), info
+    fig = _figure(max(4.0, 2.6 * len(chars)), 3.0)
+    axes = fig.subplots(1, len(chars), sharey=True, squeeze=False)[0]
+    for ax, c in zip(axes, chars):
+        _style(ax, "both")
+        for n in nets:
+            for fb in (False, True):
+                pts = curves.get((n, c, fb))
+                if not pts:
+                    continue
+                ws = sorted(pts)
+                ys = [float(np.mean(pts[w])) for w in ws]
+                info["lines"][f"{_net_label(n)} {FEEDBACK_LABEL[fb]} '{c}'"] = dict(zip(ws, ys))
+                ax.plot(ws, ys, color=_colour(n, nets), linestyle="-" if fb else "--",
+                        marker="o", markersize=3, label=f"{_net_label(n)} {FEEDBACK_LABEL[fb]}")
+        ax.set_title(f"'{c}'", fontsize=FONT)
+        ax.set_xlabel("pen width [mm]", fontsize=FONT)
+        ax.set_ylim(0, 1)
+    axes[0].set_ylabel("IoU [-]", fontsize=FONT)
+    handles, labels = axes[0].get_legend_handles_labels()
+    if handles:
+        fig.legend(handles, labels, loc="outside lower center", fontsize=FONT - 1, frameon=False,
+                   ncol=4)
+    return fig, info
+
+
 # ----------------------------------------------------------------------------- traces
 
 
@@ -708,6 +755,7 @@ def write_figures(out_dir: Path, parts: dict[str, list[dict]], store: Path) -> l
         "drawings": lambda: _drawings(parts, store),
         "bars_iou": lambda: _bars(parts, "iou_2mm", "IoU (2 mm pen) [-]"),
         "bars_angular": lambda: _bars(parts, "angular_mse", "angular MSE [rad²]"),
+        "iou_vs_pen": lambda: _iou_vs_pen(parts),
         "joint_traces": lambda: _joint_traces(parts, store),
         "loss_curves": lambda: _loss_curves(parts, store),
     }

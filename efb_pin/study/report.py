@@ -156,12 +156,16 @@ def part_tables(name: str, docs: list[dict]) -> list[tuple[str, str, list[list[s
 
 def tables_from_results(results_dir: str | Path) -> dict[str, list[tuple[str, str, list]]]:
     """Every part's tables, made from ``results_dir/<part>.json`` alone."""
+    results_dir = Path(results_dir)
+    names = sorted(p.stem for p in results_dir.glob("*.json") if p.stem not in ("spec", "timings"))
+    spec = results_dir / "spec.json"
+    if spec.exists():  # the study's own order of parts
+        order = [p["name"] for p in json.loads(spec.read_text()).get("parts", [])]
+        names.sort(key=lambda n: order.index(n) if n in order else len(order))
     out = {}
-    for p in sorted(Path(results_dir).glob("*.json")):
-        if p.stem in ("spec", "timings"):
-            continue
-        doc = json.loads(p.read_text())
-        out[p.stem] = part_tables(p.stem, doc["evaluations"])
+    for name in names:
+        doc = json.loads((results_dir / f"{name}.json").read_text())
+        out[name] = part_tables(name, doc["evaluations"])
     return out
 
 
@@ -196,7 +200,9 @@ def write_study_outputs(out: Path, plan, docs: dict, timings: dict, missing=()) 
         d.mkdir(parents=True, exist_ok=True)
     parts = {}
     for name, evs in plan.parts.items():
-        part_docs = [docs[ev.key()] for ev in evs if ev.key() in docs]
+        # wall times differ from run to run: they go to timings.json, not into the results
+        part_docs = [{k: v for k, v in docs[ev.key()].items() if k != "seconds"}
+                     for ev in evs if ev.key() in docs]
         parts[name] = part_docs
         write_text_atomic(res_dir / f"{name}.json", json.dumps(
             {"format": "efb_pin.study.part", "part": name, "study": plan.spec.name,
@@ -220,18 +226,46 @@ def write_study_outputs(out: Path, plan, docs: dict, timings: dict, missing=()) 
                 w.writerow([])
             w.writerows(rows)
         write_text_atomic(tab_dir / f"{name}.csv", buf.getvalue(), overwrite=True)
-    figures = []
-    try:
-        from .figures import write_figures
+    from .figures import write_figures
+    from .html import write_report_html
 
-        figures = [p for p in write_figures(fig_dir, parts, cache_dir()) if str(p).endswith(".png")]
-    except ImportError:
-        pass
-    try:
-        from .html import write_report_html
-
-        write_report_html(out / "report.html", f"efb_pin study '{plan.spec.name}'",
-                          plan.spec.to_dict(), all_tables, figures, timings, _versions(), _commit())
-    except ImportError:
-        pass
+    figures = [p for p in write_figures(fig_dir, parts, cache_dir()) if p.suffix == ".png"]
+    if missing:
+        all_tables.append(("not yet run", "| evaluation |\n|---|\n" + "\n".join(
+            f"| {m} |" for m in missing)))
+    write_report_html(out / "report.html", f"efb_pin study '{plan.spec.name}'",
+                      plan.spec.to_dict(), all_tables, figures, timings, _versions(), _commit())
     return parts
+
+
+# ------------------------------------------------------------------------- the README
+
+README_MARK = "<!-- results:{name} -->"
+README_END = "<!-- /results -->"
+
+
+def readme_blocks(results_root: str | Path) -> dict[str, str]:
+    """``{"<study>/<part>": markdown}`` for every ``<study>/<part>.json`` under
+    ``results_root`` (e.g. ``docs/results``): the text the README holds between
+    ``<!-- results:<study>/<part> -->`` and ``<!-- /results -->``."""
+    out = {}
+    root = Path(results_root)
+    for study in sorted(p for p in root.iterdir() if p.is_dir()):
+        for part, tables in tables_from_results(study).items():
+            out[f"{study.name}/{part}"] = "\n\n".join(
+                f"*{title}*\n\n{text}" for title, text, _ in tables)
+    return out
+
+
+def update_readme(readme: str, blocks: dict[str, str]) -> str:
+    """``readme`` with every marked block replaced by the table text of ``blocks``."""
+    for name, text in blocks.items():
+        start = README_MARK.format(name=name)
+        if start not in readme:
+            continue
+        head, rest = readme.split(start, 1)
+        if README_END not in rest:
+            raise ValueError(f"README block {start} has no {README_END}")
+        _, tail = rest.split(README_END, 1)
+        readme = f"{head}{start}\n{text}\n{README_END}{tail}"
+    return readme

@@ -1,0 +1,177 @@
+"""`efb-pin study`: the specification, the smoke preset end to end, resuming after a kill,
+and the Ray executor giving the same result files as the local one."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from efb_pin.errors import InvalidInput
+from efb_pin.study.runner import expand
+from efb_pin.study.spec import PRESETS, Part, RunVariant, StudySpec, load_spec
+from efb_pin.study.stats import paired_effect
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+# ----------------------------------------------------------------------------- the spec
+
+
+def test_toml_spec_round_trip_and_defaults(tmp_path):
+    p = tmp_path / "s.toml"
+    p.write_text(
+        'name = "mine"\ntrials = 2\n[[part]]\nname = "main"\nnetworks = ["mlp"]\n'
+        'characters = ["A", "B"]\nseeds = [0, 3]\n[[part.run]]\nfeedback = false\n'
+        '[[part.run]]\nreading = "two_pass"\ngain = 0.5\n'
+    )
+    spec = load_spec(path=p)
+    assert spec.name == "mine" and spec.trials == 2 and spec.epochs == 1000
+    (part,) = spec.parts
+    assert part.networks == ("mlp",) and part.seeds == (0, 3)
+    assert part.runs == (RunVariant(feedback=False), RunVariant(reading="two_pass", gain=0.5))
+    again = StudySpec.from_dict({**spec.to_dict(), "parts": None} | {"part": [
+        {**q, "run": q.pop("runs")} for q in spec.to_dict()["parts"]]})
+    assert again == spec
+
+
+@pytest.mark.parametrize(
+    "text, match",
+    [
+        ('nme = "x"\n[[part]]\nname = "a"\n', "unknown keys \\['nme'\\]"),
+        ('[[part]]\nname = "a"\nnetworks = ["gru"]\n', "networks='gru'"),
+        ('[[part]]\nname = "a"\ncharacters = ["a"]\n', "characters='a'"),
+        ('trials = 0\n[[part]]\nname = "a"\n', "trials=0"),
+        ('[[part]]\nname = "a"\n[[part.run]]\nreading = "later"\n', "run.reading='later'"),
+        ('[[part]]\nname = "a"\n[[part.run]]\ngain = "big"\n', "run.gain='big'"),
+        ('name = "x"\n', "at least one \\[\\[part\\]\\]"),
+        ('[[part]]\nname = "a"\n[[part]]\nname = "a"\n', "distinct"),
+        ("[[part]\n", "not valid TOML"),
+    ],
+)
+def test_bad_specs_name_the_bad_value(tmp_path, text, match):
+    p = tmp_path / "bad.toml"
+    p.write_text(text)
+    with pytest.raises(InvalidInput, match=match):
+        load_spec(path=p)
+
+
+def test_presets_expand_without_duplicates():
+    plan = expand(PRESETS["paper"])
+    # main: 2 networks x 3 seeds; preliminary adds [theta], [theta, dtheta] for both
+    # networks; the ablation adds the MLP trained on the sliding and next-step timings
+    assert len(plan.trains) == 6 + 4 + 2
+    assert len(plan.records) == 3 * 3
+    assert len(set(plan.evals)) == len(plan.evals)
+    assert len(plan.parts["main"]) == 2 * 3 * 3 * 3 * 2
+    with pytest.raises(InvalidInput, match="preset='nope'"):
+        load_spec("nope")
+
+
+def test_paired_effect_is_paired_and_clustered():
+    def doc(seed, rec, vals):
+        return {"training": {"seed": seed}, "recording": rec,
+                "trials": [{"seed": 1000 + i, "iou_2mm": v} for i, v in enumerate(vals)]}
+
+    without = [doc(0, 100, [0.1, 0.2, 0.3]), doc(1, 100, [0.5, 0.5, 0.5])]
+    with_ = [doc(0, 100, [0.2, 0.3, 0.4]), doc(1, 100, [0.4, 0.5, 0.6])]
+    e = paired_effect(without, with_, "iou_2mm")
+    assert e["mean"] == pytest.approx((0.3 + 0.0) / 6)
+    assert e["helped"] == 1 and e["pairs"] == 2 and e["n"] == 6
+    lo, hi = e["ci95"]
+    assert lo == pytest.approx(0.0, abs=1e-12) and hi == pytest.approx(0.1)  # two clusters: 0 or 0.1
+    assert paired_effect(without, with_, "iou_2mm") == e  # seeded: the same interval again
+
+
+# ----------------------------------------------------------------------------- end to end
+
+
+def _study(store: Path, out: Path, *extra: str, **kw) -> subprocess.Popen:
+    env = {**os.environ, "EFB_PIN_CACHE": str(store), "MPLBACKEND": "Agg"}
+    return subprocess.Popen(
+        [sys.executable, "-m", "efb_pin.cli", "study", "--preset", "smoke", "--out", str(out),
+         "--quiet", *extra],
+        env=env, cwd=kw.get("cwd", store.parent), start_new_session=True,
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+
+
+def _finish(proc: subprocess.Popen, timeout: float = 600) -> str:
+    out, _ = proc.communicate(timeout=timeout)
+    assert proc.returncode == 0, out
+    return out
+
+
+def _result_files(out: Path) -> dict[str, bytes]:
+    files = sorted([*(out / "results").glob("*.json"), *(out / "tables").glob("*")])
+    return {f.relative_to(out).as_posix(): f.read_bytes() for f in files
+            if f.name != "timings.json"}  # wall times are not results
+
+
+@pytest.fixture(scope="module")
+def smoke(tmp_path_factory):
+    """The smoke preset, run once locally (the other tests compare against it)."""
+    base = tmp_path_factory.mktemp("smoke")
+    store, out = base / "store", base / "out"
+    t0 = time.perf_counter()
+    _finish(_study(store, out))
+    return store, out, time.perf_counter() - t0
+
+
+def test_smoke_writes_every_output(smoke):
+    store, out, seconds = smoke
+    print(f"smoke study: {seconds:.0f} s")
+    for name in ("main", "preliminary", "spec"):
+        assert (out / "results" / f"{name}.json").is_file()
+    main = json.loads((out / "results" / "main.json").read_text())
+    evs = main["evaluations"]
+    assert {(e["training"]["network"], e["character"], e["run"]["feedback"]) for e in evs} == {
+        (n, c, f) for n in ("mlp", "lstm") for c in ("A", "4") for f in (False, True)}
+    assert all(len(e["trials"]) == 2 for e in evs)
+    md = (out / "tables" / "main.md").read_text()
+    assert "feedback effect" in md and "| lstm | 4 | w/ previous g=1 |" in md
+    for fig in ("drawings", "bars_iou", "bars_angular", "iou_vs_pen", "joint_traces", "loss_curves"):
+        assert (out / "figures" / f"{fig}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        assert (out / "figures" / f"{fig}.svg").stat().st_size > 0
+    html = (out / "report.html").read_text()
+    assert "main: mean ± std" in html and html.count("data:image/png;base64,") >= 6
+
+
+def test_a_killed_study_resumes_without_redoing_finished_tasks(smoke, tmp_path):
+    store, out_ref, _ = smoke
+    store2, out2 = tmp_path / "store", tmp_path / "out"
+    proc = _study(store2, out2)
+    deadline = time.time() + 300
+    # kill the whole process group once the first evaluation has been stored
+    while time.time() < deadline and not list((store2 / "eval").glob("*.json")):
+        time.sleep(0.5)
+        assert proc.poll() is None, proc.communicate()[0]
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    def finished(p: Path) -> bool:  # outputs of tasks that were complete at the kill
+        if p.name.startswith(".") or p.name.endswith((".lock", "rates.json")):
+            return False
+        if p.parent.name.startswith("lower_"):
+            last = p.parent / "last.json"
+            return last.exists() and json.loads(last.read_text())["epoch"] == 3
+        return True
+
+    before = {p: p.stat().st_mtime_ns for p in store2.rglob("*") if p.is_file() and finished(p)}
+    assert before
+    _finish(_study(store2, out2))
+    for p, mtime in before.items():
+        assert p.stat().st_mtime_ns == mtime, f"{p.relative_to(store2)} was written again"
+    assert _result_files(out2) == _result_files(out_ref)
+
+
+def test_ray_executor_gives_identical_result_files(smoke, tmp_path):
+    pytest.importorskip("ray")
+    _, out_ref, _ = smoke
+    store, out = tmp_path / "store", tmp_path / "out"
+    _finish(_study(store, out, "--executor", "ray", "--workers", "2"))
+    assert _result_files(out) == _result_files(out_ref)
