@@ -46,7 +46,7 @@ from efb_pin.learning import (
     split_demonstrations,
     train_lower_layer,
 )
-from efb_pin.learning.evaluate import trial_metrics
+from efb_pin.evaluation.trials import trial_metrics
 from efb_pin.hierarchy.runtime import RunSettings, run_autonomous
 
 TARGET_MLP_SECONDS = 120.0  # 1000 epochs, 2 cores

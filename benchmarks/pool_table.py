@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-METRICS = (("iou_2mm", "{:.3f}"), ("iou_4mm", "{:.3f}"), ("distance_mm", "{:.2f}"), ("angular_mse", "{:.2e}"))
+from efb_pin.evaluation.metrics import METRIC_COLUMNS, markdown_table, mean_std
 
 
 def main(dirs: list[str]) -> None:
@@ -26,15 +26,17 @@ def main(dirs: list[str]) -> None:
                     cell = cells.setdefault((label, char, fb), {"seeds": set(), "trials": []})
                     cell["seeds"].add(doc["seed"])
                     cell["trials"].extend(ev["trials"])
-    print("| lower layer | char | feedback | IoU 2 mm | IoU 4 mm | distance [mm] | angular MSE [rad²] | seeds × trials |")
-    print("|---|---|---|---|---|---|---|---|")
+    rows = []
     for (label, char, fb), cell in sorted(cells.items(), key=lambda kv: (kv[0][0], "A4B".find(kv[0][1]), kv[0][2] != "without")):
         row = []
-        for m, fmt in METRICS:
+        for m, _, fmt in METRIC_COLUMNS:
             v = np.array([t[m] for t in cell["trials"]], dtype=float)
-            row.append(f"{fmt.format(v.mean())} ± {fmt.format(v.std())}")
+            row.append(mean_std(v.mean(), v.std(), fmt))
         n = f"{len(cell['seeds'])} × {len(cell['trials']) // max(1, len(cell['seeds']))}"
-        print(f"| {label} | {char} | {'w/' if fb == 'with' else 'w/o'} | " + " | ".join(row) + f" | {n} |")
+        rows.append([label, char, "w/" if fb == "with" else "w/o", *row, n])
+    labels = [label for _, label, _ in METRIC_COLUMNS]
+    header = ["lower layer", "char", "feedback", *labels, "seeds × trials"]
+    print(markdown_table(header, rows))
 
 
 if __name__ == "__main__":

@@ -18,7 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
-from efb_pin.learning.evaluate import evaluate
+from efb_pin.evaluation.metrics import METRIC_COLUMNS, markdown_table
+from efb_pin.evaluation.trials import evaluate
 from efb_pin.hierarchy.runtime import FEEDBACK_MODES, RunSettings
 from efb_pin.study import demonstrations, lower_layer, upper_recording
 
@@ -26,26 +27,23 @@ CHARS = ("A", "4", "B")
 
 
 def table(results: dict, chars=CHARS) -> str:
-    lines = [
-        "| model | char | feedback | IoU 2 mm | IoU 4 mm | distance [mm] | angular MSE [rad²] | seeds |",
-        "|---|---|---|---|---|---|---|---|",
-    ]
+    """Per cell: the mean over training seeds of the per-seed means, then in brackets each
+    seed's mean ± std over its trials."""
+    rows = []
     for model in sorted({k[0] for k in results}):
         seeds = sorted(k[1] for k in results if k[0] == model)
         for c in chars:
             for fb in ("without", "with"):
                 cells = []
-                for m, fmt in (("iou_2mm", "{:.3f}"), ("iou_4mm", "{:.3f}"), ("distance_mm", "{:.2f}"), ("angular_mse", "{:.2e}")):
+                for m, _, fmt in METRIC_COLUMNS:
                     per_seed = [results[(model, s)][c][fb]["summary"][m] for s in seeds]
                     means = np.array([p["mean"] for p in per_seed])
                     stds = np.array([p["std"] for p in per_seed])
-                    # across seeds: mean of the per-seed means; in brackets the per-seed mean ± std
-                    cell = (fmt + " ({})").format(
-                        means.mean(), ", ".join((fmt + "±" + fmt).format(a, b) for a, b in zip(means, stds))
-                    )
-                    cells.append(cell)
-                lines.append(f"| {model} | {c} | {fb} | " + " | ".join(cells) + f" | {len(seeds)} |")
-    return "\n".join(lines)
+                    each = ", ".join((fmt + "±" + fmt).format(a, b) for a, b in zip(means, stds))
+                    cells.append((fmt + " ({})").format(means.mean(), each))
+                rows.append([model, c, fb, *cells, str(len(seeds))])
+    header = ["model", "char", "feedback", *(label for _, label, _ in METRIC_COLUMNS), "seeds"]
+    return markdown_table(header, rows)
 
 
 def main() -> None:

@@ -6,6 +6,12 @@ from demonstrations with error feedback at run time (the learning), and the pape
 evaluation (IoU of drawn characters, angular error).
 """
 
+from ._version import __version__
+from .control.bilateral import BilateralController
+from .control.hybrid import HybridController
+from .control.observers import DisturbanceObserver, ReactionForceObserver
+from .collect import CollectionSetup, collect_demonstrations, record_demonstration
+from .recording import ArmRecord, Demonstration, load_demonstrations, save_demonstrations
 from .dynamics import (
     Plant,
     RobotModel,
@@ -16,12 +22,7 @@ from .dynamics import (
     pen_position,
     solve_ik,
 )
-from .collect import CollectionSetup, collect_demonstrations, record_demonstration
-from .control.bilateral import BilateralController
-from .control.hybrid import HybridController
-from .control.observers import DisturbanceObserver, ReactionForceObserver
-from .control.operator import OperatorStyle, SimulatedOperator, Variation, plan_writing
-from .control.presets import CRANE_X7_RIG, GAIN_PRESETS, ControlGains, get_gains
+from .episode import Episode, Recorder, TimingRecorder, bilateral_episode, follower_episode
 from .errors import (
     CheckpointError,
     EfbPinError,
@@ -32,20 +33,28 @@ from .errors import (
     UnknownCharacter,
     UnreachableBoard,
 )
-
-from .recording import ArmRecord, Demonstration, load_demonstrations, save_demonstrations
-
-__version__ = "0.1.0"
+from .operator.hand import SimulatedOperator
+from .operator.plan import Variation, plan_writing
+from .presets import (
+    CRANE_X7_RIG,
+    GAIN_PRESETS,
+    PRESETS,
+    BoardSettings,
+    ControlGains,
+    OperatorStyle,
+    Recipe,
+    RunSettings,
+    get_gains,
+    get_preset,
+)
 
 # The learning side imports torch: loaded on first use, so that `import efb_pin` stays light.
 _LAZY = {
     "LowerLayer": "efb_pin.learning.lower_layer",
-    "Recipe": "efb_pin.learning.data",
     "train_lower_layer": "efb_pin.learning.train",
-    "load_lower_layer": "efb_pin.learning.train",
-    "RunSettings": "efb_pin.hierarchy.runtime",
+    "load_lower_layer": "efb_pin.learning.checkpoint",
     "run_autonomous": "efb_pin.hierarchy.runtime",
-    "evaluate": "efb_pin.learning.evaluate",
+    "evaluate": "efb_pin.evaluation.trials",
 }
 
 
@@ -56,26 +65,35 @@ def __getattr__(name: str):
         return getattr(importlib.import_module(_LAZY[name]), name)
     raise AttributeError(f"module 'efb_pin' has no attribute {name!r}")
 
+
 __all__ = [
     "CRANE_X7_RIG",
     "GAIN_PRESETS",
+    "PRESETS",
     "ArmRecord",
     "BilateralController",
+    "BoardSettings",
     "CollectionSetup",
     "ControlGains",
     "Demonstration",
     "DisturbanceObserver",
+    "Episode",
     "HybridController",
     "LowerLayer",
     "OperatorStyle",
     "ReactionForceObserver",
     "Recipe",
+    "Recorder",
     "RunSettings",
     "SimulatedOperator",
+    "TimingRecorder",
     "Variation",
+    "bilateral_episode",
     "collect_demonstrations",
     "evaluate",
+    "follower_episode",
     "get_gains",
+    "get_preset",
     "load_demonstrations",
     "load_lower_layer",
     "plan_writing",

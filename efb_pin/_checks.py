@@ -48,9 +48,14 @@ def check_array(
         readonly: Mark the returned array read-only (implies a copy).
     """
     try:
-        arr = np.array(value, dtype=dtype, copy=True) if copy or readonly else np.asarray(value, dtype=dtype)
+        if copy or readonly:
+            arr = np.array(value, dtype=dtype, copy=True)
+        else:
+            arr = np.asarray(value, dtype=dtype)
     except (TypeError, ValueError) as exc:
-        raise InvalidInput(f"{name} must be a numeric array of shape {shape_text(shape)}: {exc}") from None
+        raise InvalidInput(
+            f"{name} must be a numeric array of shape {shape_text(shape)}: {exc}"
+        ) from None
     if arr.ndim != len(shape) or any(
         not isinstance(s, str) and a != s for a, s in zip(arr.shape, shape)
     ):

@@ -1,4 +1,8 @@
-"""The ``efb-pin`` command line: collect, train, run, demo, study."""
+"""The ``efb-pin`` command line: collect, train, run, demo, study.
+
+Parsing only: each command hands its arguments to the library function that does the work
+(the demo's own steps are in :mod:`efb_pin.demo`).
+"""
 
 from __future__ import annotations
 
@@ -7,19 +11,8 @@ import json
 import sys
 from pathlib import Path
 
+from .demo import add_demo_arguments, run_demo
 from .errors import EfbPinError
-
-
-def _fresh_dir(path: Path) -> Path:
-    """``path`` if it does not exist or is empty, else the first ``path_2``, ``path_3``..."""
-    if not path.exists() or (path.is_dir() and not any(path.iterdir())):
-        return path
-    i = 2
-    while True:
-        cand = path.with_name(f"{path.name}_{i}")
-        if not cand.exists():
-            return cand
-        i += 1
 
 
 def _cmd_collect(a) -> int:
@@ -32,13 +25,13 @@ def _cmd_collect(a) -> int:
 
 
 def _cmd_train(a) -> int:
-    from .learning import Recipe, split_demonstrations, train_lower_layer
     from .recording import load_demonstrations
+    from .hierarchy.upper_layer import get_timing
+    from .learning import split_demonstrations, train_lower_layer
+    from .presets import Recipe
 
     demos = load_demonstrations(a.data)
     train, val = split_demonstrations(demos, a.n_train, a.n_val)
-    from .hierarchy.upper_layer import get_timing
-
     t = get_timing(a.timing)
     recipe = Recipe(epochs=a.epochs, horizon=t.horizon, refresh=t.refresh)
     res = train_lower_layer(train, val, model=a.model, upper=a.upper, recipe=recipe,
@@ -48,11 +41,12 @@ def _cmd_train(a) -> int:
 
 
 def _cmd_run(a) -> int:
-    from .learning import load_lower_layer
-    from .learning.evaluate import evaluate, save_evaluation
-    from .hierarchy.runtime import RunSettings
     from .recording import load_demonstrations
-    from .characters import _check_char
+    from .evaluation.trials import evaluate, save_evaluation
+    from .hierarchy.upper_layer import get_timing
+    from .learning.checkpoint import load_lower_layer
+    from .operator.characters import _check_char
+    from .presets import RunSettings
     from .study import upper_recording
 
     _check_char(a.char)
@@ -61,72 +55,20 @@ def _cmd_run(a) -> int:
         ups = [d for d in load_demonstrations(a.upper_data) if d.character == a.char]
         if not ups:
             raise EfbPinError(f"{a.upper_data} holds no recording of {a.char!r}")
-        upper = ups[0]
+        recording = ups[0]
     else:
-        upper = upper_recording(a.char, a.seed)
+        recording = upper_recording(a.char, a.seed)
     timing = {}
     if a.timing:
-        from .hierarchy.upper_layer import get_timing
-
         t = get_timing(a.timing)
         timing = {"horizon": t.horizon, "refresh": t.refresh}
     settings = RunSettings(feedback=not a.no_feedback, feedback_mode=a.feedback_mode,
                            feedback_gain=a.feedback_gain, **timing)
-    ev = evaluate(lower, upper, settings, a.trials, seed=a.seed + 1000, progress=True)
+    ev = evaluate(lower, recording, settings, a.trials, seed=a.seed + 1000, progress=True)
     info = {"character": a.char, "checkpoint": str(a.checkpoint), "model": lower.kind, "upper_content": lower.upper}
-    paths = save_evaluation(a.out, ev, upper, info, overwrite=a.overwrite)
+    paths = save_evaluation(a.out, ev, recording, info, overwrite=a.overwrite)
     print(json.dumps(ev.summary, indent=2))
     print("wrote " + ", ".join(str(p) for p in paths))
-    return 0
-
-
-def add_demo_arguments(p: argparse.ArgumentParser) -> None:
-    from .hierarchy.runtime import FEEDBACK_MODES
-
-    p.add_argument("--char", default="4", help="character to write autonomously (default 4)")
-    p.add_argument("--model", default="mlp", choices=["mlp", "lstm"])
-    p.add_argument("--feedback-mode", default="previous", choices=list(FEEDBACK_MODES))
-    p.add_argument("--feedback-gain", type=float, default=1.0)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--trials", type=int, default=5)
-    p.add_argument("--epochs", type=int, default=1000, help="training epochs (the paper: 1000)")
-    p.add_argument("--meshcat", action="store_true", help="show the arm writing in meshcat")
-    p.add_argument("--html", default=None, help="with --meshcat: also save a static HTML file")
-    p.add_argument("--out", default=None, help="output folder (default: a fresh efb_pin_demo/...)")
-
-
-def run_demo(a) -> int:
-    from ._io import write_text_atomic
-    from .evaluation import ink_polylines, save_comparison_png
-    from .study import result_json, run_study
-
-    res, upper = run_study(a.char, a.model, a.feedback_mode, a.feedback_gain, a.seed, a.trials, a.epochs)
-    out = _fresh_dir(Path(a.out) if a.out else Path("efb_pin_demo") / f"{a.char}_{a.model}_seed{a.seed}")
-    out.mkdir(parents=True, exist_ok=True)
-    ref = ink_polylines(upper.pen_xy, upper.ink)
-    for label, ev in (("without_feedback", res.without), ("with_feedback", res.with_feedback)):
-        s = ev.summary["iou_2mm"]
-        save_comparison_png(out / f"{label}.png", ref, ink_polylines(ev.last_run.pen_xy, ev.last_run.ink),
-                            title=f"{a.char} {label.replace('_', ' ')}  IoU {s['mean']:.2f}")
-    write_text_atomic(out / "metrics.json", result_json(res))
-    print(f"\nCharacter {a.char!r}, lower layer {a.model.upper()} trained on 'A', "
-          f"{a.trials} trials, feedback reading {a.feedback_mode!r}:\n")
-    print(res.table())
-    print(f"\nPictures and metrics in {out}/")
-    if a.meshcat:
-        from .dynamics import Whiteboard, load_crane_x7
-        from .viz import show
-
-        run = res.with_feedback.last_run
-        scene = show(load_crane_x7(), run.theta, Whiteboard.from_summary(upper.meta["board"]),
-                     ink_xy=run.pen_xy, ink=run.ink, upper_xy=upper.pen_xy[upper.ink] if upper.ink.any() else None,
-                     html_path=a.html, open_server=True)
-        print(f"meshcat: {scene.url}")
-        if a.html:
-            print(f"static HTML: {scene.html_path}")
-        if sys.stdin.isatty():
-            input("Press Enter to close the meshcat server. ")
-        scene.close()
     return 0
 
 
@@ -153,8 +95,8 @@ def _cmd_study(a) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from .learning.data import UPPER_CONTENTS
-    from .hierarchy.runtime import FEEDBACK_MODES
+    from .hierarchy.error_feedback import READINGS
+    from .learning.dataset import UPPER_CONTENTS
 
     p = argparse.ArgumentParser(prog="efb-pin", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
@@ -188,7 +130,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--char", required=True)
     r.add_argument("--trials", type=int, default=5)
     r.add_argument("--no-feedback", action="store_true")
-    r.add_argument("--feedback-mode", default="previous", choices=list(FEEDBACK_MODES))
+    r.add_argument("--feedback-mode", default="previous", choices=list(READINGS))
     r.add_argument("--feedback-gain", type=float, default=1.0)
     r.add_argument("--timing", default=None, choices=["paper", "sliding", "next-step"],
                    help="upper-layer timing at run time (default: the network's training timing)")

@@ -3,33 +3,22 @@ on the board, everything is recorded every 2 ms (the paper's data collection).""
 
 from __future__ import annotations
 
-import platform
 from dataclasses import dataclass
 
 import numpy as np
-import pinocchio as pin
 
-from .characters import SUPPORTED_CHARACTERS, _check_char
-from .control.bilateral import BilateralController
-from .control.operator import OperatorStyle, SimulatedOperator, Variation, plan_writing
-from .control.presets import CRANE_X7_RIG, ControlGains
+from ._version import software_versions
 from .dynamics.kinematics import solve_ik
 from .dynamics.model import RobotModel, load_crane_x7
 from .dynamics.whiteboard import Whiteboard
+from .episode import Recorder, bilateral_episode
 from .errors import InvalidInput, UnreachableBoard
+from .operator.characters import SUPPORTED_CHARACTERS, _check_char
+from .operator.hand import SimulatedOperator
+from .operator.plan import Variation, plan_writing
+from .presets import CRANE_X7_RIG, ControlGains, OperatorStyle
+from .state import LOCKED_JOINT
 from .recording import ArmRecord, Demonstration, save_demonstrations
-
-
-def software_versions() -> dict:
-    """Versions of what produced a result (stored with every recording and result)."""
-    import efb_pin
-
-    return {
-        "efb_pin": efb_pin.__version__,
-        "pinocchio": pin.__version__,
-        "numpy": np.__version__,
-        "python": platform.python_version(),
-    }
 
 
 @dataclass(frozen=True)
@@ -44,14 +33,14 @@ class CollectionSetup:
 
 
 def _check_reachable(robot: RobotModel, board: Whiteboard, plan) -> np.ndarray:
-    """IK at the start pose and at the corners of the character box (J3 locked at 0)."""
+    """IK at the start pose and at the corners of the character box (J3 held locked)."""
     start = board.to_world(plan.xyz[0, :2]) + plan.xyz[0, 2] * board.normal
-    q0 = solve_ik(robot, start, locked=(2,))
+    q0 = solve_ik(robot, start, locked=(LOCKED_JOINT,))
     pts = np.concatenate(plan.strokes)
     lo, hi = pts.min(axis=0), pts.max(axis=0)
     q = q0
     for corner in ((lo[0], lo[1]), (lo[0], hi[1]), (hi[0], hi[1]), (hi[0], lo[1])):
-        q = solve_ik(robot, board.to_world(np.array(corner)), q0=q, locked=(2,))
+        q = solve_ik(robot, board.to_world(np.array(corner)), q0=q, locked=(LOCKED_JOINT,))
     return q0
 
 
@@ -62,20 +51,26 @@ def record_demonstration(
     setup: CollectionSetup = CollectionSetup(),
     robot: RobotModel | None = None,
     variation: Variation | None = None,
+    recorder: Recorder | None = None,
 ) -> Demonstration:
     """Record one bilateral demonstration of writing ``char``.
 
     Args:
-        char: The character (see :data:`efb_pin.characters.SUPPORTED_CHARACTERS`).
+        char: The character (see :data:`efb_pin.operator.characters.SUPPORTED_CHARACTERS`).
         seed: Session seed; with ``index`` it seeds the person's variation and the encoders.
         index: Demonstration number within the session.
         setup: Board, gains, operator style, substeps.
         robot: The arm model (default: the CRANE-X7).
         variation: Override the seeded variation (e.g. ``Variation()`` for a nominal one).
+        recorder: Where the episode's ticks go (arms ``"leader"`` and ``"follower"``, board
+            ``"follower"``), e.g. a :class:`~efb_pin.episode.TimingRecorder` to time the tick;
+            default: a plain :class:`~efb_pin.episode.Recorder`.
     """
     char = _check_char(char)
     robot = robot or load_crane_x7()
-    var = variation if variation is not None else Variation.draw((seed, index), setup.variation_amount)
+    var = variation if variation is not None else Variation.draw(
+        (seed, index), setup.variation_amount
+    )
     plan = plan_writing(char, setup.style, var, dt=setup.gains.dt)
     board = setup.board
     try:
@@ -85,28 +80,18 @@ def record_demonstration(
             f"character {char!r} (height {setup.style.height * var.size:.3f} m at board "
             f"{board.origin.tolist()}) cannot be written with J3 held at 0: {exc}"
         ) from exc
-    bc = BilateralController(
-        robot, board, setup.gains, q0=q0, seed=1000 * seed + index, substeps=setup.substeps
-    )
     op = SimulatedOperator(robot, board, plan, setup.style, var)
+    rec = recorder if recorder is not None else Recorder(("leader", "follower"), board="follower",
+                                                         nv=robot.nv)
+    episode = bilateral_episode(robot, board, setup.gains, q0=q0, seed=1000 * seed + index,
+                                substeps=setup.substeps, operator=op, recorder=rec)
     T = len(op)
-    nv = robot.nv
-    rec = {k: np.empty((T, nv)) for k in ("lt", "lw", "lf", "lr", "ft", "fw", "ff", "fr")}
-    force = np.empty((T, 3))
-    tip = np.empty((T, 3))
-    ink = np.empty(T, dtype=bool)
-    leader, follower = bc.leader, bc.follower
-    for k in range(T):
-        force[k] = follower.contact_force
-        tip[k] = follower.pen_position
-        ink[k] = follower.inking
-        tau_h = op.torque(k, leader._q, leader._v, follower.pen_position)
-        bc.step(tau_h)
-        sl, sf = bc.leader_state, bc.follower_state
-        rec["lt"][k], rec["lw"][k], rec["lf"][k] = sl.theta, sl.omega, sl.tau
-        rec["ft"][k], rec["fw"][k], rec["ff"][k] = sf.theta, sf.omega, sf.tau
-        rec["lr"][k] = bc.leader_ctrl.tau_ref
-        rec["fr"][k] = bc.follower_ctrl.tau_ref
+    episode.run(T)
+
+    def arm(name: str) -> ArmRecord:
+        keys = ("theta", "omega", "tau", "tau_ref")
+        return ArmRecord(*(rec.rows(f"{name}/{key}") for key in keys))
+
     meta = {
         "operator_style": setup.style.to_dict(),
         "variation": var.to_dict(),
@@ -120,16 +105,17 @@ def record_demonstration(
         "sample_timing": "row k: controller state sensed at t = k dt and its command; "
         "board force averaged over the period ending at k dt; pen tip at k dt",
     }
+    tip = rec.rows("pen_tip")
     return Demonstration(
         character=char,
         seed=int(seed),
         dt=setup.gains.dt,
-        leader=ArmRecord(rec["lt"], rec["lw"], rec["lf"], rec["lr"]),
-        follower=ArmRecord(rec["ft"], rec["fw"], rec["ff"], rec["fr"]),
-        board_force=force,
+        leader=arm("leader"),
+        follower=arm("follower"),
+        board_force=rec.rows("board_force"),
         pen_tip=tip,
         pen_xy=board.to_board(tip),
-        ink=ink,
+        ink=rec.rows("ink"),
         meta=meta | {"index": int(index)},
     )
 
@@ -166,8 +152,8 @@ def collect_demonstrations(
 
 
 __all__ = [
-    "CollectionSetup",
     "SUPPORTED_CHARACTERS",
+    "CollectionSetup",
     "collect_demonstrations",
     "record_demonstration",
     "software_versions",

@@ -42,8 +42,11 @@ from typing import Any
 
 import numpy as np
 
+from ._checks import check_array
 from ._io import atomic_path
+from ._version import __version__
 from .errors import InvalidInput
+from .state import N_JOINTS
 
 __all__ = [
     "FORMAT",
@@ -58,24 +61,8 @@ __all__ = [
 
 FORMAT = "efb_pin.demonstrations"
 SCHEMA_VERSION = 1
-N_JOINTS = 7
 _ARM_FIELDS = ("theta", "omega", "tau", "tau_ref")
 _RESERVED_ATTRS = ("format", "schema_version", "efb_pin_version", "json_attrs")
-
-
-def _package_version() -> str:
-    """The efb_pin version string, or ``"unknown"`` when it cannot be found."""
-    from importlib.metadata import PackageNotFoundError, version
-
-    import efb_pin
-
-    found = getattr(efb_pin, "__version__", None)
-    if found is not None:
-        return str(found)
-    try:
-        return version("efb_pin")
-    except PackageNotFoundError:
-        return "unknown"
 
 
 def _json_default(obj: Any) -> Any:
@@ -93,32 +80,6 @@ def _to_json(value: Any, what: str) -> str:
         raise InvalidInput(
             f"{what} must be JSON-serialisable (finite numbers, str, list, dict): {exc}"
         ) from exc
-
-
-def _frozen_array(value: Any, name: str, shape: tuple, dtype: type = np.float64) -> np.ndarray:
-    """Copy ``value`` to a read-only array of ``dtype``; ``None`` in ``shape`` matches any length."""
-    try:
-        arr = np.array(value, dtype=dtype, copy=True)
-    except (TypeError, ValueError) as exc:
-        raise InvalidInput(
-            f"{name} must be a numeric array of shape {_shape_text(shape)}: {exc}"
-        ) from exc
-    if arr.ndim != len(shape) or any(s is not None and a != s for a, s in zip(arr.shape, shape)):
-        raise InvalidInput(f"{name} has shape {arr.shape}; expected {_shape_text(shape)}")
-    if dtype is not bool and not np.all(np.isfinite(arr)):
-        bad = np.argwhere(~np.isfinite(arr))[0].tolist()
-        raise InvalidInput(f"{name} contains a non-finite value at index {bad}")
-    arr.setflags(write=False)
-    return arr
-
-
-def _shape_text(shape: tuple) -> str:
-    return (
-        "("
-        + ", ".join("T" if s is None else str(s) for s in shape)
-        + ("," if len(shape) == 1 else "")
-        + ")"
-    )
 
 
 @dataclass(frozen=True, eq=False)
@@ -140,11 +101,11 @@ class ArmRecord:
     tau_ref: np.ndarray
 
     def __post_init__(self) -> None:
-        theta = _frozen_array(self.theta, "theta", (None, N_JOINTS))
+        theta = check_array(self.theta, "theta", ("T", N_JOINTS), readonly=True)
         object.__setattr__(self, "theta", theta)
         for name in _ARM_FIELDS[1:]:
             object.__setattr__(
-                self, name, _frozen_array(getattr(self, name), name, (theta.shape[0], N_JOINTS))
+                self, name, check_array(getattr(self, name), name, (theta.shape[0], N_JOINTS), readonly=True)
             )
 
     def __len__(self) -> int:
@@ -208,14 +169,14 @@ class Demonstration:
         if len(self.leader) != n:
             raise InvalidInput(f"leader has T={len(self.leader)} samples but follower has T={n}")
         object.__setattr__(
-            self, "board_force", _frozen_array(self.board_force, "board_force", (n, 3))
+            self, "board_force", check_array(self.board_force, "board_force", (n, 3), readonly=True)
         )
-        object.__setattr__(self, "pen_tip", _frozen_array(self.pen_tip, "pen_tip", (n, 3)))
-        object.__setattr__(self, "pen_xy", _frozen_array(self.pen_xy, "pen_xy", (n, 2)))
+        object.__setattr__(self, "pen_tip", check_array(self.pen_tip, "pen_tip", (n, 3), readonly=True))
+        object.__setattr__(self, "pen_xy", check_array(self.pen_xy, "pen_xy", (n, 2), readonly=True))
         ink = np.asarray(self.ink)
         if ink.dtype != bool:
             raise InvalidInput(f"ink must be a bool array of shape ({n},), got dtype {ink.dtype}")
-        object.__setattr__(self, "ink", _frozen_array(ink, "ink", (n,), dtype=bool))
+        object.__setattr__(self, "ink", check_array(ink, "ink", (n,), dtype=bool, readonly=True))
         if not isinstance(self.meta, dict):
             raise InvalidInput(f"meta must be a dict, got {type(self.meta).__name__}")
         object.__setattr__(self, "meta", json.loads(_to_json(self.meta, "meta")))
@@ -227,6 +188,11 @@ class Demonstration:
     def time(self) -> np.ndarray:
         """Sample times [s], (T,): ``arange(T) * dt``."""
         return np.arange(len(self)) * self.dt
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """Every array by its dataset name in the file (``leader/theta``, ..., ``ink``), in
+        the schema's order."""
+        return {key: _get(self, key) for key in _DATASETS}
 
 
 _DATASETS = tuple(f"{arm}/{name}" for arm in ("leader", "follower") for name in _ARM_FIELDS) + (
@@ -288,7 +254,7 @@ def save_demonstrations(
     with atomic_path(path, overwrite) as tmp, h5py.File(tmp, "w") as f:
         f.attrs["format"] = FORMAT
         f.attrs["schema_version"] = SCHEMA_VERSION
-        f.attrs["efb_pin_version"] = _package_version()
+        f.attrs["efb_pin_version"] = __version__
         f.attrs["json_attrs"] = json.dumps(sorted(encoded))
         for key, value in plain.items():
             f.attrs[key] = value
@@ -301,8 +267,8 @@ def save_demonstrations(
             g.attrs["seed"] = int(demo.seed)
             g.attrs["dt"] = float(demo.dt)
             g.attrs["meta"] = _to_json(demo.meta, f"demos[{i}].meta")
-            for key in _DATASETS:
-                g.create_dataset(key, data=_get(demo, key), compression="gzip", compression_opts=4)
+            for key, arr in demo.arrays().items():
+                g.create_dataset(key, data=arr, compression="gzip", compression_opts=4)
     return Path(path)
 
 

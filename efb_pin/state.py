@@ -79,7 +79,7 @@ def arm_state(arm) -> np.ndarray:
     """f or l of an arm's signals: [θ, ω, τ] of the used joints, (..., 18), [rad, rad/s, N·m].
 
     ``arm`` has ``theta``, ``omega`` and ``tau`` of shape (..., 7): an
-    :class:`~efb_pin.demos.recording.ArmRecord` (T rows) gives (T, 18), an :class:`ArmState`
+    :class:`~efb_pin.recording.ArmRecord` (T rows) gives (T, 18), an :class:`ArmState`
     (one step) gives (18,).
     """
     cols = list(USED_JOINTS)

@@ -29,6 +29,7 @@ import umsgpack
 from meshcat.animation import Animation
 from pinocchio.visualize import MeshcatVisualizer
 
+from ._checks import check_array
 from ._io import check_writable, write_text_atomic
 from .dynamics.model import RobotModel
 from .dynamics.whiteboard import Whiteboard
@@ -236,16 +237,6 @@ def _points(p: np.ndarray) -> mg.PointsGeometry:
     return mg.PointsGeometry(position=np.ascontiguousarray(p, dtype=np.float32).T)
 
 
-def _check_xy(name: str, xy, n: int | None = None) -> np.ndarray:
-    xy = np.asarray(xy, dtype=float)
-    if xy.ndim != 2 or xy.shape[1] != 2 or (n is not None and len(xy) != n):
-        want = f"({n}, 2)" if n is not None else "(T, 2)"
-        raise InvalidInput(f"{name} must have shape {want} (board coordinates [m]), got {xy.shape}")
-    if not np.all(np.isfinite(xy)):
-        raise InvalidInput(f"{name} must be finite")
-    return xy
-
-
 def show(
     robot: RobotModel,
     q_traj: np.ndarray | None = None,
@@ -290,22 +281,20 @@ def show(
         raise InvalidInput(f"fps must be a positive frame rate, got {fps!r}")
     if q_traj is None:
         q_traj = np.asarray(robot.reference_pose, dtype=float)[None, :]
-    q_traj = np.asarray(q_traj, dtype=float)
-    if q_traj.ndim != 2 or q_traj.shape[1] != robot.nq or len(q_traj) == 0:
-        raise InvalidInput(f"q_traj must have shape (T, {robot.nq}), got {q_traj.shape}")
-    if not np.all(np.isfinite(q_traj)):
-        raise InvalidInput("q_traj must be finite")
+    q_traj = check_array(q_traj, "q_traj", ("T", robot.nq))
+    if len(q_traj) == 0:
+        raise InvalidInput(f"q_traj must hold at least one pose, got shape {q_traj.shape}")
     if (ink_xy is not None or upper_xy is not None) and board is None:
         raise InvalidInput("ink_xy and upper_xy are board coordinates: pass the board too")
     if ink_xy is not None:
-        ink_xy = _check_xy("ink_xy", ink_xy)
+        ink_xy = check_array(ink_xy, "ink_xy (board coordinates [m])", ("T", 2))
         ink = np.ones(len(ink_xy), bool) if ink is None else np.asarray(ink, dtype=bool)
         if ink.shape != (len(ink_xy),):
             raise InvalidInput(f"ink must have shape ({len(ink_xy)},) like ink_xy, got {ink.shape}")
     elif ink is not None:
         raise InvalidInput("ink flags need ink_xy")
     if upper_xy is not None:
-        upper_xy = _check_xy("upper_xy", upper_xy)
+        upper_xy = check_array(upper_xy, "upper_xy (board coordinates [m])", ("M", 2))
     out_path = check_writable(html_path, overwrite) if html_path is not None else None
 
     try:

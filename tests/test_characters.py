@@ -1,4 +1,4 @@
-"""Tests of efb_pin.characters: Hershey glyph strokes, placement and resampling."""
+"""Tests of efb_pin.operator.characters: Hershey glyph strokes, placement and resampling."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from efb_pin.characters import (
+from efb_pin.operator.characters import (
     FONT_NAME,
     SUPPORTED_CHARACTERS,
     character_strokes,

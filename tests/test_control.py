@@ -18,12 +18,12 @@ import time
 import numpy as np
 import pytest
 
-from efb_pin.characters import SUPPORTED_CHARACTERS
+from efb_pin.operator.characters import SUPPORTED_CHARACTERS
 from efb_pin.collect import CollectionSetup, collect_demonstrations, record_demonstration
 from efb_pin.control.filters import LowPass, PseudoDerivative
 from efb_pin.control.hybrid import HybridController
-from efb_pin.control.operator import OperatorStyle, Variation, plan_writing
-from efb_pin.control.presets import CRANE_X7_RIG, GAIN_PRESETS, get_gains
+from efb_pin.operator.plan import Variation, plan_writing
+from efb_pin.presets import CRANE_X7_RIG, GAIN_PRESETS, OperatorStyle, get_gains
 from efb_pin.dynamics import CRANE_X7_WRITING_POSE, Plant, Whiteboard, load_crane_x7, solve_ik
 from efb_pin.errors import FileExistsRefused, InvalidInput, UnknownCharacter
 from efb_pin.evaluation import ink_polylines, iou_of_drawings

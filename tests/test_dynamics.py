@@ -50,7 +50,7 @@ def random_states(robot, n, seed):
     """n seeded (q, v, tau) with q uniform within the joint limits."""
     rng = np.random.default_rng(seed)
     for _ in range(n):
-        q = rng.uniform(robot.lower_limit, robot.upper_limit)
+        q = rng.uniform(robot.q_min, robot.q_max)
         yield q, rng.normal(0.0, 1.5, robot.nv), rng.normal(0.0, 2.0, robot.nv)
 
 
@@ -121,7 +121,7 @@ def test_pen_tip_fk_matches_yourdfpy(robot):
     assert list(urdf.actuated_joint_names) == list(robot.joint_names)
     rng = np.random.default_rng(4)
     for _ in range(50):
-        q = rng.uniform(robot.lower_limit, robot.upper_limit)
+        q = rng.uniform(robot.q_min, robot.q_max)
         urdf.update_cfg(q)
         T = urdf.get_transform("pen_tip", "world")
         pose = frame_pose(robot, q, "pen_tip")
@@ -163,7 +163,7 @@ def test_pen_jacobian_matches_finite_differences(robot):
     eps = 1e-6
     rng = np.random.default_rng(5)
     for _ in range(10):
-        q = rng.uniform(robot.lower_limit, robot.upper_limit)
+        q = rng.uniform(robot.q_min, robot.q_max)
         J = pen_jacobian(robot, q)
         assert J.shape == (6, robot.nv)
         J_fd = np.empty((6, robot.nv))

@@ -271,7 +271,7 @@ def test_save_comparison_png_errors(tmp_path):
 def test_opencv_rasteriser_agrees_with_exact_one():
     """The default OpenCV raster and the exact disk-sweep raster are independent ways to
     draw the same ink; at 0.25 mm/px and a 2 mm pen they must nearly coincide."""
-    from efb_pin.characters import character_strokes
+    from efb_pin.operator.characters import character_strokes
     from efb_pin.evaluation import Canvas, iou, rasterize
 
     strokes = character_strokes("B", 0.06, spacing=0.001)

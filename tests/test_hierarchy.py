@@ -22,13 +22,13 @@ from efb_pin.hierarchy.upper_layer import (
     get_timing,
     held_target_indices,
 )
-from efb_pin.learning.data import (
+from efb_pin.learning.dataset import (
     UPPER_CONTENTS,
-    Recipe,
     coarse_pairs,
     fit_normalizer,
     make_sequence_dataset,
 )
+from efb_pin.presets import Recipe
 from synthetic import make_demo
 
 USED = [0, 1, 3, 4, 5, 6]  # J1 J2 J4 J5 J6 J7: J3 is locked

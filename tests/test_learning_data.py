@@ -6,22 +6,21 @@ import numpy as np
 import pytest
 import torch
 
+from efb_pin.control.filters import offline_lowpass as lowpass
 from efb_pin.errors import InvalidInput
-from efb_pin.learning.data import (
-    STATE_DIM,
+from efb_pin.learning.dataset import (
     UPPER_CONTENTS,
     Normalizer,
-    Recipe,
     add_input_noise,
-    arm_state,
     build_dataset,
     coarse_pairs,
     data_hash,
     fit_normalizer,
-    lowpass,
     pad_last,
     split_demonstrations,
 )
+from efb_pin.presets import Recipe
+from efb_pin.state import STATE_DIM, arm_state
 from efb_pin.recording import ArmRecord, Demonstration
 from synthetic import make_demo as _make_demo
 

@@ -114,19 +114,17 @@ def test_bad_files_name_the_path(tmp_path):
     with pytest.raises(InvalidInput) as e:
         load_demonstrations(cut)
     assert str(cut) in str(e.value)
-    other = tmp_path / "other.h5"
-    with h5py.File(other, "w") as f:
-        f.attrs["format"] = "someone.else"
-        f.attrs["schema_version"] = 1
-    with pytest.raises(InvalidInput, match="someone.else") as e:
-        load_demonstrations(other)
-    assert str(other) in str(e.value)
-    newer = tmp_path / "newer.h5"
-    with h5py.File(newer, "w") as f:
-        f.attrs["format"] = "efb_pin.demonstrations"
-        f.attrs["schema_version"] = 2
-    with pytest.raises(InvalidInput, match="schema_version=2"):
-        load_demonstrations(newer)
+    for name, fmt, version, match in (
+        ("other.h5", "someone.else", 1, "someone.else"),
+        ("newer.h5", "efb_pin.demonstrations", 2, "schema_version=2"),
+    ):
+        path = tmp_path / name
+        with h5py.File(path, "w") as f:
+            f.attrs["format"] = fmt
+            f.attrs["schema_version"] = version
+        with pytest.raises(InvalidInput, match=match) as e:
+            load_demonstrations(path)
+        assert str(path) in str(e.value)
 
 
 def test_validation_and_read_only():
@@ -135,7 +133,7 @@ def test_validation_and_read_only():
     with pytest.raises(ValueError):
         d.follower.theta[0, 0] = 1.0
     good = d.follower
-    with pytest.raises(InvalidInput, match=r"omega has shape \(50, 6\); expected \(50, 7\)"):
+    with pytest.raises(InvalidInput, match=r"omega must have shape \(50, 7\), got \(50, 6\)"):
         ArmRecord(good.theta, good.omega[:, :6], good.tau, good.tau_ref)
     nan = good.tau.copy()
     nan[3, 2] = np.nan
@@ -154,7 +152,7 @@ def test_validation_and_read_only():
     }
     with pytest.raises(InvalidInput, match="ink must be a bool"):
         Demonstration(**{**kwargs, "ink": d.ink.astype(float)})
-    with pytest.raises(InvalidInput, match="pen_xy has shape"):
+    with pytest.raises(InvalidInput, match="pen_xy must have shape"):
         Demonstration(**{**kwargs, "pen_xy": d.pen_tip})
     with pytest.raises(InvalidInput, match="dt must be a positive"):
         Demonstration(**{**kwargs, "dt": 0.0})

@@ -33,7 +33,7 @@ from efb_pin.learning import (
     make_model,
     train_lower_layer,
 )
-from efb_pin.learning.evaluate import METRICS, summarize, trial_metrics
+from efb_pin.evaluation.trials import METRICS, summarize, trial_metrics
 from efb_pin.hierarchy.runtime import RunSettings, run_autonomous
 from efb_pin.hierarchy.upper_layer import ReplayedUpperLayer, UpperTiming
 from efb_pin.recording import ArmRecord, Demonstration

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from efb_pin.characters import character_strokes, resample_polyline
+from efb_pin.operator.characters import character_strokes, resample_polyline
 from efb_pin.study.figures import FIGURE_NAMES, select_drawings, write_figures
 from efb_pin.study.html import PNG_SIGNATURE, markdown_table_to_html, write_report_html
 

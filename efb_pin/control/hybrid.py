@@ -8,32 +8,25 @@ operation:
     τ_f   = −K_f/2 · ( τ' + τ )                          force part
     τ_ref = τ_p + τ_f + τ̂_dis                            with DOB compensation
 
-The locked joint (J3, index 2) is held at its centre: τ_ref = J_n (Kp_lock (θ_c − θ) −
-Kd_lock ω) + τ̂_dis. τ is the RFOB's estimate (torque the arm exerts on its environment).
+The locked joint (J3, :data:`~efb_pin.state.LOCKED_JOINT`) is held at its centre:
+τ_ref = J_n (Kp_lock (θ_c − θ) − Kd_lock ω) + τ̂_dis. τ is the RFOB's estimate (torque the
+arm exerts on its environment).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 import pinocchio as pin
 
+from .._checks import check_array
 from ..dynamics.model import RobotModel
 from ..errors import InvalidInput
+from ..presets import ControlGains
+from ..state import ArmState
 from .filters import PseudoDerivative
 from .observers import DisturbanceObserver, ReactionForceObserver
-from .presets import ControlGains
 
-
-@dataclass
-class ArmState:
-    """What one arm's controller knows at a step: angles [rad], velocities [rad/s] and
-    reaction torques [N·m], each (7,)."""
-
-    theta: np.ndarray
-    omega: np.ndarray
-    tau: np.ndarray
+__all__ = ["HybridController"]
 
 
 class HybridController:
@@ -49,9 +42,7 @@ class HybridController:
     """
 
     def __init__(self, robot: RobotModel, gains: ControlGains, theta0: np.ndarray):
-        theta0 = np.asarray(theta0, dtype=float)
-        if theta0.shape != (robot.nq,):
-            raise InvalidInput(f"theta0 must have shape ({robot.nq},), got {theta0.shape}")
+        theta0 = check_array(theta0, "theta0", (robot.nq,))
         if gains.kp.shape != (robot.nv,):
             raise InvalidInput(f"gains {gains.name!r} are for {gains.kp.size} joints, robot has {robot.nv}")
         self.robot = robot

@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from ..errors import InvalidInput, UnreachableBoard
+from .._checks import check_array
+from ..errors import UnreachableBoard
 from .model import RobotModel
 
 #: Pen pointing straight down: the hand rotated 180° about the world y axis.
@@ -13,12 +14,7 @@ PEN_DOWN = np.array([[-1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, -1.0]])
 
 
 def _check_q(robot: RobotModel, q) -> np.ndarray:
-    q = np.asarray(q, dtype=float)
-    if q.shape != (robot.nq,):
-        raise InvalidInput(f"joint angles must have shape ({robot.nq},), got {q.shape}")
-    if not np.all(np.isfinite(q)):
-        raise InvalidInput(f"joint angles must be finite, got {q}")
-    return q
+    return check_array(q, "joint angles", (robot.nq,))
 
 
 def pen_pose(robot: RobotModel, q, data: pin.Data | None = None) -> pin.SE3:
@@ -36,9 +32,7 @@ def pen_position(robot: RobotModel, q, data: pin.Data | None = None) -> np.ndarr
 
 def pen_positions(robot: RobotModel, qs: np.ndarray) -> np.ndarray:
     """Pen-tip positions [m], (T, 3), for a joint trajectory qs [rad], (T, nq)."""
-    qs = np.asarray(qs, dtype=float)
-    if qs.ndim != 2 or qs.shape[1] != robot.nq:
-        raise InvalidInput(f"joint trajectory must have shape (T, {robot.nq}), got {qs.shape}")
+    qs = check_array(qs, "joint trajectory", ("T", robot.nq), finite=False)
     data = robot.model.createData()
     out = np.empty((len(qs), 3))
     fid = robot.pen_frame_id
@@ -79,7 +73,7 @@ def solve_ik(
     q = robot.reference_pose.copy() if q0 is None else _check_q(robot, q0).copy()
     target = pin.SE3(np.asarray(rotation, float), np.asarray(position, float))
     free = [i for i in range(robot.nv) if i not in locked]
-    lo, hi = robot.lower_limit, robot.upper_limit
+    lo, hi = robot.q_min, robot.q_max
     err = np.full(6, np.inf)
     for _ in range(iters):
         pin.framesForwardKinematics(model, data, q)

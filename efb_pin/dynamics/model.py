@@ -10,11 +10,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from importlib import resources
 from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
 
+from .._checks import check_array
 from ..errors import InvalidInput, ModelLoadError
 
 #: Joint names of the CRANE-X7 arm, J1..J7.
@@ -49,18 +51,20 @@ COULOMB_SMOOTHING = 0.01
 ENCODER_COUNTS = 4096
 
 #: The writing pose the armature is calibrated at: pen tip at (0.30, 0, 0.08) m in world,
-#: pen straight down, J3 = J5 = J7 = 0 (found by inverse kinematics once; see urdf/README.md).
+#: pen straight down, J3 = J5 = J7 = 0 (found by inverse kinematics once; see the URDF's README).
 CRANE_X7_WRITING_POSE = np.array([0.0, -0.33377413, 0.0, -1.74775037, 0.0, -1.06006815, 0.0])
 
 
-#: The repository's ``urdf/`` folder (the package is used from a source checkout, installed
-#: with ``pip install -e``).
-URDF_DIR = Path(__file__).resolve().parents[2] / "urdf"
+#: Reflected rotor inertia of an XM430 servo [kg·m²]: the mean of J5–J7's calibrated
+#: armature, given to J1 and J3 whose links alone exceed the rig's nominal inertia.
+XM430_ROTOR_INERTIA = 0.006
 
 
 def crane_x7_urdf_path() -> Path:
-    """Path of the URDF shipped in the repository (``urdf/crane_x7.urdf``)."""
-    return URDF_DIR / "crane_x7.urdf"
+    """Path of the CRANE-X7 URDF shipped inside the package (``efb_pin/assets/crane_x7/``,
+    with a README saying where its numbers came from)."""
+    # Package data, found wherever the package is installed (a wheel unpacks it as files).
+    return Path(str(resources.files("efb_pin").joinpath("assets", "crane_x7", "crane_x7.urdf")))
 
 
 @dataclass(frozen=True)
@@ -103,16 +107,11 @@ class RobotModel:
     def __post_init__(self):
         nv = self.model.nv
         for name in ("armature", "nominal_inertia", "viscous", "coulomb", "torque_limit"):
-            arr = np.asarray(getattr(self, name), dtype=float)
-            if arr.shape != (nv,):
-                raise InvalidInput(f"{name} must have shape ({nv},), got {arr.shape}")
-            if not np.all(np.isfinite(arr)) or np.any(arr < 0):
-                raise InvalidInput(f"{name} must be finite and non-negative, got {arr}")
-            arr = arr.copy()
-            arr.setflags(write=False)
+            arr = check_array(getattr(self, name), name, (nv,), readonly=True)
+            if np.any(arr < 0):
+                raise InvalidInput(f"{name} must be non-negative, got {arr}")
             object.__setattr__(self, name, arr)
-        ref = np.array(self.reference_pose, dtype=float)
-        ref.setflags(write=False)
+        ref = check_array(self.reference_pose, "reference_pose", (self.model.nq,), readonly=True)
         object.__setattr__(self, "reference_pose", ref)
         if not self.model.existFrame(self.pen_frame):
             frames = [f.name for f in self.model.frames]
@@ -133,13 +132,13 @@ class RobotModel:
         return self.model.nv
 
     @property
-    def lower_limit(self) -> np.ndarray:
-        """Joint position lower limits [rad], shape (nq,)."""
+    def q_min(self) -> np.ndarray:
+        """Joint position limits, the smallest angles [rad], shape (nq,)."""
         return np.array(self.model.lowerPositionLimit)
 
     @property
-    def upper_limit(self) -> np.ndarray:
-        """Joint position upper limits [rad], shape (nq,)."""
+    def q_max(self) -> np.ndarray:
+        """Joint position limits, the largest angles [rad], shape (nq,)."""
         return np.array(self.model.upperPositionLimit)
 
     @property
@@ -151,7 +150,10 @@ class RobotModel:
         """Joint friction torque opposing motion [N·m], shape (nv,), for velocity v [rad/s].
 
         Viscous ``D v`` plus smooth Coulomb ``Fc tanh(v / v_s)``. Pinocchio's ABA and RNEA do
-        not apply friction, so the plant subtracts this and the RFOB models it.
+        not apply friction: the RFOB models it with this method, and the plant applies the
+        same law in its substep loop, written there as ``tanh(v · (1/v_s))`` — the two round
+        differently in the last bit for about one speed in eight, and both are pinned by the
+        stored demonstrations (``tests/golden.json``), so the plant keeps its form.
         """
         return self.viscous * v + self.coulomb * np.tanh(v / self.coulomb_smoothing)
 
@@ -221,7 +223,7 @@ def load_crane_x7(
     """Load the CRANE-X7 with the pen hand.
 
     Args:
-        urdf_path: Another URDF to load (default: the one shipped in ``urdf/``).
+        urdf_path: Another URDF to load (default: the one shipped with the package).
         armature: ``"calibrated"`` (default; see below), ``"none"``, or an array (7,) [kg·m²].
         coulomb: Coulomb friction on every joint [N·m].
 
@@ -240,8 +242,8 @@ def load_crane_x7(
     q_ref = CRANE_X7_WRITING_POSE.copy()
     if isinstance(armature, str):
         if armature == "calibrated":
-            xm430_rotor = 0.006
-            floor = np.array([xm430_rotor, 0.0, xm430_rotor, 0.0, 0.0, 0.0, 0.0])
+            rotor = XM430_ROTOR_INERTIA
+            floor = np.array([rotor, 0.0, rotor, 0.0, 0.0, 0.0, 0.0])
             arm = calibrate_armature(model, q_ref, RIG_NOMINAL_INERTIA, floor)
         elif armature == "none":
             arm = np.zeros(model.nv)
@@ -288,12 +290,7 @@ def load_robot(
     joints), which is what the plant's integrator assumes.
     """
     path = Path(urdf_path)
-    if not path.is_file():
-        raise ModelLoadError(f"URDF file not found: {path}")
-    try:
-        model = pin.buildModelFromUrdf(str(path))
-    except Exception as exc:
-        raise ModelLoadError(f"could not parse URDF {path}: {exc}") from exc
+    model = _build_pin_model(path)
     if model.nq != model.nv:
         raise ModelLoadError(f"{path}: nq={model.nq} != nv={model.nv}; only revolute/prismatic arms")
     nv = model.nv

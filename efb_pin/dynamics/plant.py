@@ -14,6 +14,7 @@ import math
 import numpy as np
 import pinocchio as pin
 
+from .._checks import check_array
 from ..errors import InvalidInput, SimulationDiverged
 from .model import RobotModel
 from .whiteboard import Whiteboard
@@ -93,12 +94,8 @@ class Plant:
     def reset(self, q0: np.ndarray | None = None, v0: np.ndarray | None = None) -> None:
         """Put the arm at q0 [rad] with v0 [rad/s] and clear time, forces and the ink trace."""
         nq, nv = self.robot.nq, self.robot.nv
-        q = self.robot.reference_pose.copy() if q0 is None else np.array(q0, dtype=float)
-        v = np.zeros(nv) if v0 is None else np.array(v0, dtype=float)
-        if q.shape != (nq,) or not np.all(np.isfinite(q)):
-            raise InvalidInput(f"q0 must be a finite array of shape ({nq},), got {q!r}")
-        if v.shape != (nv,) or not np.all(np.isfinite(v)):
-            raise InvalidInput(f"v0 must be a finite array of shape ({nv},), got {v!r}")
+        q = self.robot.reference_pose.copy() if q0 is None else check_array(q0, "q0", (nq,), copy=True)
+        v = np.zeros(nv) if v0 is None else check_array(v0, "v0", (nv,), copy=True)
         self._q, self._v = q, v
         self._pen = None
         self.k = 0
@@ -108,7 +105,9 @@ class Plant:
         self.tau_contact = np.zeros(nv)
         self.inking = False
         self._update_pen()
-        self.trace_xy: list[np.ndarray] = []
+        #: Pen-tip positions after every step since reset, world frame [m], each (3,).
+        self.trace_tip: list[np.ndarray] = []
+        #: Whether the pen inked in each of those steps.
         self.trace_ink: list[bool] = []
 
     @property
@@ -118,15 +117,16 @@ class Plant:
 
     @property
     def q(self) -> np.ndarray:
-        """True joint angles [rad], (nq,), read-only copy."""
-        out = self._q.copy()
+        """True joint angles [rad], (nq,): a read-only view, and a snapshot, since every step
+        replaces the state's arrays rather than writing into them."""
+        out = self._q.view()
         out.setflags(write=False)
         return out
 
     @property
     def v(self) -> np.ndarray:
-        """True joint velocities [rad/s], (nv,), read-only copy."""
-        out = self._v.copy()
+        """True joint velocities [rad/s], (nv,): a read-only snapshot, like :attr:`q`."""
+        out = self._v.view()
         out.setflags(write=False)
         return out
 
@@ -218,6 +218,8 @@ class Plant:
             law = board.contact_law
         for _ in range(self.substeps):
             if friction:
+                # RobotModel.friction_torque's law, with 1/v_s multiplied rather than v_s
+                # divided: the stored demonstrations pin this rounding (see that method).
                 u = tau - (visc * v + coul * np.tanh(v * inv_vs))
             else:
                 u = tau
@@ -253,7 +255,7 @@ class Plant:
         self.k += 1
         if board is not None:
             self.inking = self.normal_force > board.ink_threshold
-            self.trace_xy.append(self.pen_position)
+            self.trace_tip.append(self.pen_position)
             self.trace_ink.append(self.inking)
 
     def _check(self, covered: bool) -> None:
@@ -284,9 +286,9 @@ class Plant:
     # ------------------------------------------------------------------ outputs
     def ink_trace(self) -> tuple[np.ndarray, np.ndarray]:
         """The pen-tip path on the board since reset: (xy [m], (T, 2); ink flags, (T,) bool)."""
-        if not self.trace_xy or self.board is None:
+        if not self.trace_tip or self.board is None:
             return np.zeros((0, 2)), np.zeros(0, dtype=bool)
-        return self.board.to_board(np.array(self.trace_xy)), np.array(self.trace_ink, dtype=bool)
+        return self.board.to_board(np.array(self.trace_tip)), np.array(self.trace_ink, dtype=bool)
 
     def pen_velocity(self) -> np.ndarray:
         """Pen-tip linear velocity in the world [m/s], (3,)."""

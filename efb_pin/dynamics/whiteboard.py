@@ -7,77 +7,36 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .._checks import check_array, check_number
 from ..errors import InvalidInput
+from ..presets import BoardSettings
 
 
 @dataclass(frozen=True)
-class Whiteboard:
-    """A flat board seen by the pen tip.
+class Whiteboard(BoardSettings):
+    """A flat board seen by the pen tip: a :class:`~efb_pin.presets.BoardSettings` (its
+    placement and contact numbers, whose defaults say why they are what they are) with its
+    geometry and the contact law.
 
     The board's surface passes through ``origin`` with outward unit ``normal``; board
-    coordinates (x_b, y_b) run along ``axis_x`` and ``normal × axis_x``.
+    coordinates (x_b, y_b) run along ``axis_x`` and ``normal × axis_x``. Here ``origin``,
+    ``normal`` and ``axis_x`` become read-only arrays (3,), the normal normalised and
+    ``axis_x`` projected onto the plane and normalised.
 
     Contact law at penetration δ = (origin − p)·n ≥ 0 and its rate δ̇:
     normal force f_n = max(0, k δ + c δ̇) (the wall never pulls), and tangential friction
     −μ f_n v_t / sqrt(|v_t|² + ε²) (smooth Coulomb).
-
-    Default numbers (see README): a horizontal board 0.08 m above the base, centred 0.30 m in
-    front of it, 0.40 m wide (world y) and 0.30 m deep (world x). Its x axis points to the
-    robot's right (world −y) and its y axis away from the robot (world +x), so a character
-    written with "up" = board +y reads upright for someone standing behind the robot.
-    Horizontal rather than vertical: the pen then hangs straight down from the wrist with
-    J3, J5 and J7 near zero, gravity loads J2/J4/J6 only, and the pressing force is along
-    gravity, which keeps the writing pose far from joint limits and singularities. k = 3000 N/m: a felt marker's tip compresses about 0.3–1 mm under the 1–3 N
-    of writing, which is 2e3–1e4 N/m; we take the softer end so that the pen's own
-    compliance is in the law. c = 30 N·s/m gives a damping ratio of about 0.3–0.5 for the
-    0.5–1 kg the arm's inertia presents at the tip, so the pen does not bounce, yet the
-    damper force at 5 cm/s of normal speed (1.5 N) stays of the order of the writing force.
-    μ = 0.25 is felt on melamine. The smooth Coulomb law is linear below ε = 5 mm/s (a
-    fifth of the writing speed): a smaller ε makes the sticking pen a stiff damper
-    (slope μ f_n/ε) that the plant's explicit substeps cannot hold still above a few N.
-    Ink is left where f_n exceeds ``ink_threshold``.
-
-    Attributes:
-        origin: A point of the surface, world frame [m], shape (3,).
-        normal: Outward surface normal, world frame, shape (3,) (normalised here).
-        axis_x: Board x axis, world frame, shape (3,) (projected onto the plane, normalised).
-        stiffness: k [N/m].  damping: c [N·s/m].  friction: μ [-].
-        friction_smoothing: ε [m/s].  ink_threshold: [N].
-        half_extent: Half-sizes of the board along its x and y [m]; outside it there is no
-            contact (the pen can pass below the board's plane beside the board).
     """
 
-    origin: np.ndarray = field(default_factory=lambda: np.array([0.30, 0.0, 0.08]))
-    normal: np.ndarray = field(default_factory=lambda: np.array([0.0, 0.0, 1.0]))
-    axis_x: np.ndarray = field(default_factory=lambda: np.array([0.0, -1.0, 0.0]))
-    stiffness: float = 3000.0
-    damping: float = 30.0
-    friction: float = 0.25
-    friction_smoothing: float = 5e-3
-    ink_threshold: float = 0.05
-    half_extent: tuple[float, float] = (0.20, 0.15)
-
-    @classmethod
-    def from_summary(cls, summary: dict) -> "Whiteboard":
-        """Rebuild a board from :meth:`summary` (as stored with recordings)."""
-        kw = {k: v for k, v in summary.items() if k in cls.__dataclass_fields__}
-        for k in ("origin", "normal", "axis_x"):
-            if k in kw:
-                kw[k] = np.asarray(kw[k], dtype=float)
-        if "half_extent" in kw:
-            kw["half_extent"] = tuple(kw["half_extent"])
-        return cls(**kw)
     axis_y: np.ndarray = field(init=False)
     #: Rows axis_x, axis_y, normal: world vector -> board axes, shape (3, 3).
     frame: np.ndarray = field(init=False)
 
     def __post_init__(self):
-        origin = np.asarray(self.origin, dtype=float)
-        normal = np.asarray(self.normal, dtype=float)
-        axis_x = np.asarray(self.axis_x, dtype=float)
-        for name, arr in (("origin", origin), ("normal", normal), ("axis_x", axis_x)):
-            if arr.shape != (3,) or not np.all(np.isfinite(arr)):
-                raise InvalidInput(f"Whiteboard.{name} must be a finite 3-vector, got {arr!r}")
+        origin, normal, axis_x = (
+            check_array(getattr(self, name), f"Whiteboard.{name}", (3,), copy=True)
+            for name in ("origin", "normal", "axis_x")
+        )
         n_norm = np.linalg.norm(normal)
         if n_norm < 1e-9:
             raise InvalidInput(f"Whiteboard.normal must be non-zero, got {normal}")
@@ -87,17 +46,9 @@ class Whiteboard:
             raise InvalidInput(f"Whiteboard.axis_x {self.axis_x} is parallel to the normal {normal}")
         axis_x = axis_x / np.linalg.norm(axis_x)
         axis_y = np.cross(normal, axis_x)
-        for name, value, lo in (
-            ("stiffness", self.stiffness, 0.0),
-            ("damping", self.damping, 0.0),
-            ("friction", self.friction, 0.0),
-            ("friction_smoothing", self.friction_smoothing, 0.0),
-            ("ink_threshold", self.ink_threshold, 0.0),
-        ):
-            if not (math.isfinite(value) and value >= lo):
-                raise InvalidInput(f"Whiteboard.{name} must be finite and >= {lo}, got {value}")
-        if self.stiffness <= 0 or self.friction_smoothing <= 0:
-            raise InvalidInput("Whiteboard.stiffness and friction_smoothing must be > 0")
+        for name in ("stiffness", "damping", "friction", "friction_smoothing", "ink_threshold"):
+            positive = name in ("stiffness", "friction_smoothing")
+            check_number(getattr(self, name), f"Whiteboard.{name}", minimum=0, positive=positive)
         frame = np.stack([axis_x, axis_y, normal])
         for name, arr in (
             ("origin", origin), ("normal", normal), ("axis_x", axis_x), ("axis_y", axis_y), ("frame", frame)
@@ -106,9 +57,16 @@ class Whiteboard:
             object.__setattr__(self, name, arr)
 
     @classmethod
-    def horizontal(cls, height: float = 0.08, center_x: float = 0.30, center_y: float = 0.0, **kw):
-        """A horizontal board ``height`` [m] above the base, centred at (center_x, center_y)."""
-        return cls(origin=np.array([center_x, center_y, height]), **kw)
+    def horizontal(
+        cls, height: float | None = None, center_x: float | None = None,
+        center_y: float | None = None, **kw,
+    ) -> Whiteboard:
+        """A horizontal board ``height`` [m] above the base, centred at (center_x, center_y)
+        [m]; what is not given is the :class:`~efb_pin.presets.BoardSettings` default's."""
+        x, y, z = BoardSettings().origin
+        origin = (x if center_x is None else center_x, y if center_y is None else center_y,
+                  z if height is None else height)
+        return cls(origin=np.array(origin), **kw)
 
     def penetration(self, p: np.ndarray) -> float:
         """Depth of point p [m] below the surface (positive inside the board) [m]."""
@@ -169,15 +127,5 @@ class Whiteboard:
         return np.array(f) @ self.frame, f[2]
 
     def summary(self) -> dict:
-        """JSON-safe description."""
-        return {
-            "origin": self.origin.tolist(),
-            "normal": self.normal.tolist(),
-            "axis_x": self.axis_x.tolist(),
-            "stiffness": self.stiffness,
-            "damping": self.damping,
-            "friction": self.friction,
-            "friction_smoothing": self.friction_smoothing,
-            "ink_threshold": self.ink_threshold,
-            "half_extent": list(self.half_extent),
-        }
+        """JSON-safe description (:meth:`to_dict`; the name the recordings' meta uses)."""
+        return self.to_dict()

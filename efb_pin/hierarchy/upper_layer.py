@@ -30,6 +30,7 @@ import numpy as np
 
 from ..errors import InvalidInput, check_choice
 from ..recording import Demonstration
+from ..state import arm_state
 
 __all__ = ["TIMINGS", "ReplayedUpperLayer", "UpperTiming", "get_timing", "held_target_indices"]
 
@@ -120,8 +121,6 @@ class ReplayedUpperLayer:
         timing: str | UpperTiming = "paper",
         stride: int = 10,
     ):
-        from ..learning.data import arm_state
-
         if not isinstance(recording, Demonstration):
             raise InvalidInput(f"recording must be a Demonstration, got {type(recording).__name__}")
         if isinstance(stride, bool) or not isinstance(stride, (int, np.integer)) or stride < 1:

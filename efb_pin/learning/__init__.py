@@ -1,25 +1,23 @@
-"""Learning the lower layer: the data recipe, the networks, training and the run-time wrapper."""
+"""Learning the lower layer: its training data (the paper's recipe), the networks, training,
+checkpoints and the run-time wrapper."""
 
-from .data import (
-    STATE_DIM,
-    STATE_NAMES,
+from ..presets import Recipe
+from ..state import STATE_DIM, STATE_NAMES, USED_JOINTS, arm_state
+from .checkpoint import load_lower_layer, save_checkpoint
+from .dataset import (
     UPPER_CONTENTS,
-    USED_JOINTS,
     Normalizer,
-    Recipe,
     SequenceDataset,
-    arm_state,
     build_dataset,
     coarse_pairs,
     data_hash,
     fit_normalizer,
-    lowpass,
     split_demonstrations,
     upper_dim,
 )
 from .lower_layer import LowerLayer
 from .models import MODEL_KINDS, LSTMLowerLayer, MLPLowerLayer, make_model, parameter_count
-from .train import TrainResult, load_lower_layer, save_checkpoint, train_lower_layer
+from .train import TrainResult, train_lower_layer
 
 __all__ = [
     "MODEL_KINDS",
@@ -40,7 +38,6 @@ __all__ = [
     "data_hash",
     "fit_normalizer",
     "load_lower_layer",
-    "lowpass",
     "make_model",
     "parameter_count",
     "save_checkpoint",

@@ -25,19 +25,13 @@ import numpy as np
 import torch
 from torch import nn
 
+from .._checks import check_array
 from ..errors import InvalidInput, check_choice
-from .data import STATE_DIM, UPPER_CONTENTS, Normalizer, Recipe
+from ..presets import Recipe
+from ..state import STATE_DIM
+from .dataset import UPPER_CONTENTS, Normalizer
 
 __all__ = ["LowerLayer"]
-
-
-def _vector(x: Any, name: str, n: int) -> np.ndarray:
-    arr = np.asarray(x, dtype=np.float64)
-    if arr.shape != (n,):
-        raise InvalidInput(f"{name} must have shape ({n},), got {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        raise InvalidInput(f"{name} contains non-finite values: {arr.tolist()}")
-    return arr
 
 
 class LowerLayer:
@@ -46,7 +40,7 @@ class LowerLayer:
     Args:
         model: an :class:`~efb_pin.learning.models.MLPLowerLayer` or ``LSTMLowerLayer``
             with ``d_in = 18 + n_upper`` and ``d_out = 36``.
-        normalizer: the training set's :class:`~efb_pin.learning.data.Normalizer`.
+        normalizer: the training set's :class:`~efb_pin.learning.dataset.Normalizer`.
         upper: upper-layer content name, a key of ``UPPER_CONTENTS``.
         config: the checkpoint sidecar / training config (kept for reference).
 
@@ -79,7 +73,7 @@ class LowerLayer:
 
     @property
     def recipe(self) -> Recipe | None:
-        """The training :class:`~efb_pin.learning.data.Recipe` (its ``stride`` is the number
+        """The training :class:`~efb_pin.presets.Recipe` (its ``stride`` is the number
         of 2 ms steps between network calls), or None if the config does not record it."""
         r = self.config.get("recipe")
         return Recipe.from_dict(r) if isinstance(r, dict) else None
@@ -134,8 +128,8 @@ class LowerLayer:
             leader state (the follower's command), physical units, float64. The LSTM
             state is carried to the next call; :meth:`reset` clears it.
         """
-        f = _vector(f_k, "f_k", STATE_DIM)
-        u = _vector(f_upper, "f_upper", self.n_upper)
+        f = check_array(f_k, "f_k", (STATE_DIM,))
+        u = check_array(f_upper, "f_upper", (self.n_upper,))
         x = self._inputs(f, u).reshape(1, 1, -1)
         with torch.no_grad():
             y, self._state = self.model(x, self._state)

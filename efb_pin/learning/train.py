@@ -1,4 +1,4 @@
-"""Training the lower layer, its checkpoints, and loading them back.
+"""Training the lower layer the paper's way.
 
 A run folder holds::
 
@@ -7,10 +7,8 @@ A run folder holds::
     history.json                   per-epoch losses
     loss.png                       train / validation loss vs epoch (log y)
 
-The sidecar is JSON: ``format`` ("efb_pin.lower_layer"), ``version``, ``model``, ``d_in``,
-``d_out``, ``hidden``, ``upper``, ``recipe``, ``normalizer``, ``data_hash`` (train then
-validation demos), ``seed``, ``epoch``, ``val_loss``, ``efb_pin_version``, ``torch_version``
-and a few more. Weights are float32 tensors in safetensors format (no pickle anywhere).
+The checkpoint pairs (weights + JSON sidecar) are written and read back by
+:mod:`efb_pin.learning.checkpoint`.
 """
 
 from __future__ import annotations
@@ -29,13 +27,15 @@ from torch import nn
 from tqdm import tqdm
 
 from .._io import atomic_path, check_writable, write_text_atomic
-from ..errors import CheckpointError, InvalidInput, check_choice
-from ..recording import Demonstration, _package_version
-from .data import (
-    STATE_DIM,
+from .._version import __version__
+from ..recording import Demonstration
+from ..errors import InvalidInput, check_choice
+from ..presets import Recipe
+from ..state import STATE_DIM
+from .checkpoint import CHECKPOINT_FORMAT, CHECKPOINT_VERSION, save_checkpoint
+from .dataset import (
     UPPER_CONTENTS,
     Normalizer,
-    Recipe,
     SequenceDataset,
     add_input_noise,
     build_dataset,
@@ -45,21 +45,12 @@ from .lower_layer import LowerLayer
 from .models import MODEL_KINDS, make_model
 
 __all__ = [
-    "CHECKPOINT_FORMAT",
-    "CHECKPOINT_VERSION",
     "RUN_FILES",
     "TRAINING_VERSION",
     "TrainResult",
-    "evaluate_loss",
-    "load_lower_layer",
-    "save_checkpoint",
     "train_lower_layer",
+    "validation_loss",
 ]
-
-CHECKPOINT_FORMAT = "efb_pin.lower_layer"
-CHECKPOINT_VERSION = 2
-"""2: the upper input follows the hierarchy's timing (Recipe.horizon/refresh in network
-steps); version-1 checkpoints were trained on the next-step input and are refused."""
 
 TRAINING_VERSION = "2"
 """Identity of the training algorithm (data recipe + model + loop) for content-addressed
@@ -105,7 +96,7 @@ class TrainResult:
         return LowerLayer(self.model, self.normalizer, self.config["upper"], self.config)
 
 
-def evaluate_loss(model: nn.Module, data: SequenceDataset) -> tuple[float, float]:
+def validation_loss(model: nn.Module, data: SequenceDataset) -> tuple[float, float]:
     """``(mse, masked_mse)`` of ``model`` on ``data`` without noise, normalised units.
 
     ``mse`` averages over every padded step (the training definition); ``masked_mse``
@@ -129,33 +120,6 @@ def _sidecar(base: dict, epoch: int, train_loss: float, val_loss: float, which: 
         epoch=int(epoch), train_loss=float(train_loss), val_loss=float(val_loss), which=which
     )
     return out
-
-
-def save_checkpoint(
-    path: str | os.PathLike, model: nn.Module, sidecar: dict, overwrite: bool = False
-) -> Path:
-    """Write ``model``'s weights to ``path`` (.safetensors) and ``sidecar`` beside it (.json).
-
-    Both are written atomically; a few sidecar fields are also copied into the
-    safetensors metadata so that a mismatched pair is detected on load.
-    """
-    from safetensors.torch import save_file
-
-    p = Path(path)
-    if p.suffix != ".safetensors":
-        raise InvalidInput(f"checkpoint path {p} must end in .safetensors")
-    side = p.with_suffix(".json")
-    check_writable(p, overwrite)
-    check_writable(side, overwrite)
-    tensors = {
-        k: v.detach().to("cpu", torch.float32).contiguous().clone()
-        for k, v in model.state_dict().items()
-    }
-    meta = {k: str(sidecar[k]) for k in ("format", "model", "upper", "epoch")}
-    with atomic_path(p, overwrite) as tmp:
-        save_file(tensors, str(tmp), metadata=meta)
-    write_text_atomic(side, json.dumps(sidecar, indent=2, sort_keys=True) + "\n", overwrite)
-    return p
 
 
 def _plot_losses(path: Path, history: dict, title: str, overwrite: bool) -> None:
@@ -258,7 +222,7 @@ def _train(train_demos, val_demos, model, upper, recipe, seed, out_dir, progress
         "timing": recipe.timing.to_dict(),
         "torch_threads": torch.get_num_threads(),
         "training_version": TRAINING_VERSION,
-        "efb_pin_version": _package_version(),
+        "efb_pin_version": __version__,
         "torch_version": torch.__version__,
     }
     history: dict[str, list] = {
@@ -323,7 +287,7 @@ def _train(train_demos, val_demos, model, upper, recipe, seed, out_dir, progress
                 opt.step()
                 total += loss.item() * len(idx)
             train_loss = total / n
-            val_loss, val_masked = evaluate_loss(net, val)
+            val_loss, val_masked = validation_loss(net, val)
             if not math.isfinite(train_loss) or not math.isfinite(val_loss):
                 raise FloatingPointError(
                     f"training diverged at epoch {epoch}: train_loss={train_loss}, val_loss={val_loss}"
@@ -364,119 +328,3 @@ def _train(train_demos, val_demos, model, upper, recipe, seed, out_dir, progress
         best_val_loss=best_val,
         out_dir=out,
     )
-
-
-def _read_sidecar(path: Path) -> dict:
-    if not path.is_file():
-        raise CheckpointError(f"checkpoint sidecar {path} is missing")
-    try:
-        cfg = json.loads(path.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise CheckpointError(f"checkpoint sidecar {path} is not readable JSON: {exc}") from exc
-    if not isinstance(cfg, dict):
-        raise CheckpointError(
-            f"checkpoint sidecar {path} holds a {type(cfg).__name__}, expected a JSON object"
-        )
-    if cfg.get("format") != CHECKPOINT_FORMAT:
-        raise CheckpointError(
-            f"{path} has format={cfg.get('format')!r}; expected {CHECKPOINT_FORMAT!r}"
-        )
-    if cfg.get("version") != CHECKPOINT_VERSION:
-        raise CheckpointError(
-            f"{path} has version={cfg.get('version')!r}; this efb_pin reads version {CHECKPOINT_VERSION}"
-        )
-    missing = [
-        k
-        for k in ("model", "upper", "d_in", "d_out", "hidden", "normalizer", "epoch")
-        if k not in cfg
-    ]
-    if missing:
-        raise CheckpointError(f"checkpoint sidecar {path} lacks the keys {missing}")
-    return cfg
-
-
-def load_lower_layer(
-    path: str | os.PathLike, expect_model: str | None = None, expect_upper: str | None = None
-) -> LowerLayer:
-    """Load a checkpoint as a run-time :class:`LowerLayer`.
-
-    ``path`` is a run folder (its ``best.safetensors`` is loaded) or a ``.safetensors``
-    file with its ``.json`` sidecar beside it. ``expect_model`` / ``expect_upper``, when
-    given, must match the checkpoint's model kind / upper content. Raises
-    :class:`~efb_pin.errors.CheckpointError` for a missing or corrupted file, a wrong
-    format or version, a mismatch with the expectations, or tensors whose names or
-    shapes differ from a freshly built model's.
-    """
-    from safetensors import safe_open
-
-    if expect_model is not None:
-        check_choice("expect_model", expect_model, MODEL_KINDS)
-    if expect_upper is not None:
-        check_choice("expect_upper", expect_upper, UPPER_CONTENTS)
-    p = Path(path)
-    if p.is_dir():
-        weights = p / "best.safetensors"
-    elif p.suffix == ".safetensors":
-        weights = p
-    else:
-        raise CheckpointError(
-            f"checkpoint path {p} is neither a run folder nor a .safetensors file"
-        )
-    if not weights.is_file():
-        raise CheckpointError(f"checkpoint file {weights} does not exist")
-    cfg = _read_sidecar(weights.with_suffix(".json"))
-    kind, upper = cfg["model"], cfg["upper"]
-    if kind not in MODEL_KINDS or upper not in UPPER_CONTENTS:
-        raise CheckpointError(
-            f"{weights}: sidecar has model={kind!r}, upper={upper!r}; valid models {list(MODEL_KINDS)}, "
-            f"upper contents {list(UPPER_CONTENTS)}"
-        )
-    if expect_model is not None and kind != expect_model:
-        raise CheckpointError(f"{weights} holds model={kind!r} but expect_model={expect_model!r}")
-    if expect_upper is not None and upper != expect_upper:
-        raise CheckpointError(f"{weights} holds upper={upper!r} but expect_upper={expect_upper!r}")
-    d_in = STATE_DIM + len(UPPER_CONTENTS[upper])
-    if cfg["d_in"] != d_in or cfg["d_out"] != 2 * STATE_DIM:
-        raise CheckpointError(
-            f"{weights}: sidecar d_in={cfg['d_in']}, d_out={cfg['d_out']} do not fit upper={upper!r} "
-            f"(d_in={d_in}, d_out={2 * STATE_DIM})"
-        )
-    try:
-        with safe_open(str(weights), framework="pt") as f:
-            meta = f.metadata() or {}
-            tensors = {k: f.get_tensor(k) for k in f.keys()}  # noqa: SIM118 (not iterable)
-    except Exception as exc:
-        raise CheckpointError(
-            f"checkpoint file {weights} is corrupted or unreadable: {exc}"
-        ) from exc
-    for key in ("format", "model", "upper", "epoch"):
-        if meta.get(key) != str(cfg[key]):
-            raise CheckpointError(
-                f"{weights} and its sidecar disagree on {key}: weights say {meta.get(key)!r}, "
-                f"sidecar says {cfg[key]!r}"
-            )
-    try:
-        net = make_model(kind, d_in, 2 * STATE_DIM, int(cfg["hidden"]))
-    except InvalidInput as exc:
-        raise CheckpointError(f"{weights}: cannot build the model of its sidecar: {exc}") from exc
-    expected = {k: tuple(v.shape) for k, v in net.state_dict().items()}
-    found = {k: tuple(v.shape) for k, v in tensors.items()}
-    if expected != found:
-        missing = sorted(set(expected) - set(found))
-        extra = sorted(set(found) - set(expected))
-        wrong = sorted(k for k in set(expected) & set(found) if expected[k] != found[k])
-        raise CheckpointError(
-            f"{weights} does not fit a {kind} model with d_in={d_in}: missing {missing}, unexpected {extra}, "
-            f"wrong shapes {[(k, found[k], expected[k]) for k in wrong]}"
-        )
-    bad = sorted(
-        k for k, v in tensors.items() if v.dtype != torch.float32 or not torch.isfinite(v).all()
-    )
-    if bad:
-        raise CheckpointError(f"{weights}: tensors {bad} are not finite float32")
-    net.load_state_dict(tensors, strict=True)
-    try:
-        norm = Normalizer.from_dict(cfg["normalizer"])
-    except (InvalidInput, TypeError) as exc:
-        raise CheckpointError(f"{weights}: the sidecar's normalizer is invalid: {exc}") from exc
-    return LowerLayer(net, norm, upper, cfg)

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..characters import _check_char
+from ..operator.characters import _check_char
 from ..collect import CollectionSetup, collect_demonstrations, record_demonstration
 from ..errors import check_choice
 from ..recording import Demonstration, load_demonstrations, save_demonstrations
@@ -26,7 +26,8 @@ from ..recording import Demonstration, load_demonstrations, save_demonstrations
 #: Index of the demonstration replayed as the upper layer: never one of the training ones.
 UPPER_INDEX = 100
 
-_PRODUCERS = ("characters.py", "collect.py", "dynamics", "control", "recording.py")
+_PRODUCERS = ("operator", "collect.py", "recording.py", "dynamics", "control", "episode.py",
+              "presets.py", "state.py")
 
 
 def cache_dir() -> Path:
@@ -51,7 +52,7 @@ def _source_hash(parts: tuple[str, ...]) -> str:
         for f in files:
             h.update(f.relative_to(pkg).as_posix().encode())
             h.update(f.read_bytes())
-    h.update((pkg.parent / "urdf" / "crane_x7.urdf").read_bytes())
+    h.update((pkg / "assets" / "crane_x7" / "crane_x7.urdf").read_bytes())
     return h.hexdigest()[:16]
 
 
@@ -251,7 +252,7 @@ def run_study(
 ) -> tuple[StudyResult, Demonstration]:
     """Collect 'A' demonstrations, train the lower layer, and run ``char`` autonomously with
     and without error feedback (``trials`` each)."""
-    from ..learning.evaluate import evaluate
+    from ..evaluation.trials import evaluate
     from ..hierarchy.runtime import RunSettings
 
     char = _check_char(char)

@@ -42,11 +42,11 @@ import tomllib
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
-from ..characters import SUPPORTED_CHARACTERS
+from ..operator.characters import SUPPORTED_CHARACTERS
 from ..errors import InvalidInput, check_choice
 from ..hierarchy.error_feedback import READINGS
 from ..hierarchy.upper_layer import TIMINGS
-from ..learning.data import UPPER_CONTENTS
+from ..learning.dataset import UPPER_CONTENTS
 from ..learning.models import MODEL_KINDS
 
 __all__ = ["PRESETS", "Part", "RunVariant", "StudySpec", "load_spec"]

@@ -117,7 +117,7 @@ class TrainTask:
 
     def recipe(self):
         from ..hierarchy.upper_layer import get_timing
-        from ..learning.data import Recipe
+        from ..presets import Recipe
 
         t = get_timing(self.timing)
         return Recipe(epochs=self.epochs, horizon=t.horizon, refresh=t.refresh)
@@ -194,7 +194,7 @@ class EvalTask:
 
     def key(self) -> str:
         from ..hierarchy.runtime import RUNTIME_VERSION
-        from ..learning.data import data_hash
+        from ..learning.dataset import data_hash
 
         memo = ("eval", self)
         if memo not in _MEMO:
@@ -221,8 +221,8 @@ class EvalTask:
         js, npz = self.paths()
         if js.exists() and npz.exists():
             return json.loads(js.read_text())
-        from ..learning.evaluate import evaluate
-        from ..learning.train import load_lower_layer
+        from ..evaluation.trials import evaluate
+        from ..learning.checkpoint import load_lower_layer
 
         run_dir, done = self.train.status()
         if not done:
@@ -251,7 +251,7 @@ class EvalTask:
             "summary": ev.summary,
             "seconds": seconds,
         }
-        from ..learning.data import USED_JOINTS
+        from ..state import USED_JOINTS
 
         used = list(USED_JOINTS)
         arrays = {

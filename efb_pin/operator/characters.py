@@ -20,7 +20,8 @@ import math
 
 import numpy as np
 
-from .errors import InvalidInput, UnknownCharacter
+from .._checks import check_array, check_number
+from ..errors import InvalidInput, UnknownCharacter
 
 __all__ = [
     "FONT_NAME",
@@ -135,25 +136,6 @@ def glyph_aspect(char: str) -> float:
     return float(width / height)
 
 
-def _check_polyline(points: np.ndarray, name: str = "points") -> np.ndarray:
-    p = np.asarray(points, dtype=np.float64)
-    if p.ndim != 2 or p.shape[1] != 2 or p.shape[0] < 1:
-        raise InvalidInput(f"{name} must have shape (n, 2) with n >= 1, got shape {p.shape}")
-    if not np.all(np.isfinite(p)):
-        raise InvalidInput(f"{name} contains non-finite values (NaN or inf)")
-    return p
-
-
-def _check_positive(name: str, value: object) -> float:
-    try:
-        v = float(value)  # type: ignore[arg-type]
-    except (TypeError, ValueError):
-        raise InvalidInput(f"{name} must be a positive finite number, got {value!r}") from None
-    if not (math.isfinite(v) and v > 0):
-        raise InvalidInput(f"{name} must be a positive finite number, got {value!r}")
-    return v
-
-
 def resample_polyline(points: np.ndarray, spacing: float) -> np.ndarray:
     """Resample one polyline at uniform arc-length steps.
 
@@ -173,8 +155,10 @@ def resample_polyline(points: np.ndarray, spacing: float) -> np.ndarray:
     sharp corner is cut by at most one step. A single point comes back as shape (1, 2);
     a polyline of zero length as its first and last point, shape (2, 2).
     """
-    p = _check_polyline(points)
-    step = _check_positive("spacing", spacing)
+    p = check_array(points, "points", ("n", 2))
+    if len(p) < 1:
+        raise InvalidInput("points must hold at least one point, got shape (0, 2)")
+    step = check_number(spacing, "spacing", positive=True)
     if p.shape[0] == 1:
         return p.copy()
     seg = np.linalg.norm(np.diff(p, axis=0), axis=1)
@@ -218,7 +202,7 @@ def character_strokes(
     list of arrays of board positions [m], each of shape (n, 2), in drawing order.
     """
     strokes = glyph_strokes(char)
-    h = _check_positive("height", height)
+    h = check_number(height, "height", positive=True)
     try:
         ox, oy = (float(v) for v in origin)
     except (TypeError, ValueError):
@@ -226,7 +210,7 @@ def character_strokes(
     if not (math.isfinite(ox) and math.isfinite(oy)):
         raise InvalidInput(f"origin must be finite, got {origin!r}")
     if spacing is not None:
-        _check_positive("spacing", spacing)
+        check_number(spacing, "spacing", positive=True)
     pts = np.concatenate(strokes)
     centre = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
     shift = np.array([ox, oy]) - h * centre

@@ -1,15 +1,10 @@
-"""A simulated person who writes characters on the leader arm.
+"""What the simulated person means to write: the writing plan, and how each demonstration varies.
 
-The operator holds the leader's pen like a human hand: an impedance pulls the leader's pen
-frame toward an intended path (and slightly into the board while writing), and holds the
-pen's orientation, through the Jacobian transpose. The operator never sees the board: they
-feel it only through bilateral control, as in the paper's demonstrations.
-
-The intended path is planned like a person writes: strokes of a Hershey glyph, traversed
-with a speed that drops on curves and stops at corners (limited acceleration along the
-path, limited lateral acceleration on curves), with pen-up travel between strokes and a
-pressing phase at each stroke's start. The hand also looks ahead: it aims at where the path
-will be a short time later, and adds the feed-forward of the path's velocity.
+The intended path is planned like a person writes: strokes of a Hershey glyph
+(:mod:`efb_pin.operator.characters`), traversed with a speed that drops on curves and stops
+at corners (limited acceleration along the path, limited lateral acceleration on curves),
+with pen-up travel between strokes and a pressing phase at each stroke's start. How fast,
+how large and how hard is the person's :class:`~efb_pin.presets.OperatorStyle`.
 
 People do not repeat themselves: :class:`Variation` draws, per demonstration and from a
 seed, the speed, size, position, slant, pressure and a small tremor.
@@ -21,67 +16,11 @@ import math
 from dataclasses import asdict, dataclass
 
 import numpy as np
-import pinocchio as pin
 
-from ..characters import character_strokes, resample_polyline
-from ..dynamics.kinematics import PEN_DOWN
-from ..dynamics.model import RobotModel
-from ..dynamics.whiteboard import Whiteboard
+from ..presets import OperatorStyle
+from .characters import character_strokes, resample_polyline
 
-_LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
-
-
-@dataclass(frozen=True)
-class OperatorStyle:
-    """How the simulated person writes (nominal values; :class:`Variation` perturbs them).
-
-    Attributes:
-        height: Character cap height [m].
-        center: Character box centre in board coordinates [m].
-        speed: Top pen speed along a stroke [m/s].
-        accel: Acceleration along the path [m/s²].
-        lateral_accel: Largest centripetal acceleration on curves [m/s²] (sets the slow-down).
-        travel_speed: Pen-up travel speed [m/s].
-        lift: Pen-up height above the board [m].
-        press_depth: How far below the surface the hand aims while writing [m]; the pressing
-            force is about stiffness × (press_depth − pen compression).
-        press_time: Duration of the pen-down and pen-up phases [s].
-        dwell: Pause at each stroke's start and end [s].
-        stiffness: Hand stiffness [N/m] (a writing hand is 300–1000 N/m).
-        damping: Hand damping [N·s/m].
-        rot_stiffness: Orientation stiffness [N·m/rad].  rot_damping: [N·m·s/rad].
-        lookahead: How far ahead in time the hand aims [s].
-        visual_gain: How strongly the person corrects what they see the follower's pen do:
-            the hand's target moves by this times the in-plane error between the intended
-            path and the follower's pen tip [-].
-        visual_lag: Time constant of that visual correction [s] (a person's reaction).
-
-        tremor: Tremor force amplitude [N] (8–12 Hz).
-        settle: Still time before the first stroke [s].
-    """
-
-    height: float = 0.06
-    center: tuple[float, float] = (0.0, 0.0)
-    speed: float = 0.025
-    accel: float = 0.25
-    lateral_accel: float = 0.03
-    travel_speed: float = 0.05
-    lift: float = 0.008
-    press_depth: float = 0.0015
-    press_time: float = 0.25
-    dwell: float = 0.08
-    stiffness: float = 700.0
-    damping: float = 33.0
-    rot_stiffness: float = 6.0
-    rot_damping: float = 0.35
-    lookahead: float = 0.04
-    visual_gain: float = 1.0
-    visual_lag: float = 0.03
-    tremor: float = 0.03
-    settle: float = 0.3
-
-    def to_dict(self) -> dict:
-        return asdict(self)
+__all__ = ["Variation", "WritingPlan", "plan_writing"]
 
 
 @dataclass(frozen=True)
@@ -231,77 +170,3 @@ def plan_writing(
         pos = up
     add(np.repeat(pos[None], int(0.2 / dt), axis=0), False)
     return WritingPlan(np.concatenate(pieces), np.concatenate(flags), strokes, dt)
-
-
-class SimulatedOperator:
-    """The person's hand on the leader: a pose impedance toward the planned path.
-
-    Args:
-        robot: The leader's model.  board: Where the person *means* to write (the leader
-            itself has no board; the follower's board sits at the same place).
-        plan: The intended path from :func:`plan_writing`.
-        style: Impedance and look-ahead.  variation: Tremor frequencies and phases.
-    """
-
-    def __init__(
-        self,
-        robot: RobotModel,
-        board: Whiteboard,
-        plan: WritingPlan,
-        style: OperatorStyle = OperatorStyle(),
-        variation: Variation = Variation(),
-    ):
-        self.robot = robot
-        self.model = robot.model
-        self.data = robot.model.createData()
-        self.board = board
-        self.plan = plan
-        self.style = style
-        self.var = variation
-        self.world = board.to_world(plan.xyz[:, :2]) + plan.xyz[:, 2:3] * board.normal
-        self.world_vel = np.gradient(self.world, plan.dt, axis=0)
-        self.R_des = PEN_DOWN
-        self.lead = int(round(style.lookahead / plan.dt))
-        self.visual = np.zeros(3)
-        self._vis_a = math.exp(-plan.dt / style.visual_lag) if style.visual_lag > 0 else 0.0
-        self.k = 0
-
-    def __len__(self) -> int:
-        return len(self.world)
-
-    def target(self, k: int) -> tuple[np.ndarray, np.ndarray]:
-        """Intended pen-tip position [m] and velocity [m/s] (world) at step k."""
-        i = min(k, len(self.world) - 1)
-        return self.world[i], self.world_vel[i]
-
-    def torque(
-        self, k: int, q: np.ndarray, v: np.ndarray, follower_tip: np.ndarray | None = None
-    ) -> np.ndarray:
-        """Joint torque [N·m], (nv,), the hand applies to the leader at step k, given the
-        leader's true joint angles q [rad] and velocities v [rad/s], and where the person
-        sees the follower's pen tip [m] (world; None: no visual correction)."""
-        st = self.style
-        n = len(self.world)
-        i = min(k + self.lead, n - 1)
-        x_d = self.world[i]
-        if follower_tip is not None and st.visual_gain > 0:
-            nrm = self.board.normal
-            e = self.world[min(k, n - 1)] - follower_tip
-            e = e - (e @ nrm) * nrm  # in the board's plane only: depth is felt, not seen
-            self.visual = self._vis_a * self.visual + (1.0 - self._vis_a) * e
-            x_d = x_d + st.visual_gain * self.visual
-        xd_d = self.world_vel[min(k, n - 1)]
-        J = pin.computeFrameJacobian(self.model, self.data, q, self.robot.pen_frame_id, _LWA)
-        oMf = self.data.oMf[self.robot.pen_frame_id]
-        x = oMf.translation
-        twist = J @ v
-        force = st.stiffness * (x_d - x) + st.damping * (xd_d - twist[:3])
-        if st.tremor > 0:
-            t = k * self.plan.dt
-            f, ph = self.var.tremor_freq, self.var.tremor_phase
-            force = force + st.tremor * np.array(
-                [math.sin(2 * math.pi * f[j] * t + ph[j]) for j in range(3)]
-            )
-        err_R = pin.log3(self.R_des @ oMf.rotation.T)
-        moment = st.rot_stiffness * err_R - st.rot_damping * twist[3:]
-        return J[:3].T @ force + J[3:].T @ moment

@@ -1,14 +1,14 @@
-"""The paper's training-data recipe for the lower layer.
+"""The lower layer's training data, made the paper's way.
 
 From each demonstration (2 ms samples) the follower state ``f = [θ, θ̇, τ]`` and the
 leader state ``l = [θ, θ̇, τ]`` of the six used joints are taken (18 channels each,
-order: θ of J1 J2 J4 J5 J6 J7, then θ̇, then τ; J3 is locked). ``τ`` is the
-reaction-force-observer torque (``ArmRecord.tau``).
+:func:`~efb_pin.state.arm_state`; J3 is locked). ``τ`` is the reaction-force-observer
+torque (``ArmRecord.tau``), θ̇ the pseudo-derivative (``ArmRecord.omega``).
 
-Recipe (:class:`Recipe`, the paper's values as defaults):
+Recipe (:class:`~efb_pin.presets.Recipe`, the paper's values as defaults):
 
 1. Teacher data only (the targets) are low-passed at 20 rad/s on the 2 ms signals
-   (:func:`lowpass`); the network's inputs stay raw.
+   (:func:`~efb_pin.control.filters.offline_lowpass`); the network's inputs stay raw.
 2. Down-sampling ×10 with shifted starts: for offset ``o`` in ``0..stride-1`` the coarse
    sequence is ``x_j = fine[o + stride·j]`` (20 ms steps), ``stride`` sequences per demo.
 3. Pairs at coarse (network) step ``j``: input ``[f_j, upper_j]`` with ``f_j`` the raw
@@ -32,48 +32,34 @@ from __future__ import annotations
 import hashlib
 import math
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 
 import numpy as np
 import torch
 
+from .._checks import check_array
+from ..control.filters import offline_lowpass
+from ..recording import Demonstration
 from ..errors import InvalidInput, check_choice
-from ..hierarchy.upper_layer import UpperTiming, held_target_indices
-from ..recording import ArmRecord, Demonstration
+from ..hierarchy.upper_layer import held_target_indices
+from ..presets import Recipe
+from ..state import STATE_DIM, USED_JOINTS, arm_state
 
 __all__ = [
-    "FILTER_MODES",
-    "STATE_DIM",
-    "STATE_NAMES",
     "STD_FLOOR",
     "UPPER_CONTENTS",
-    "USED_JOINTS",
     "Normalizer",
-    "Recipe",
     "SequenceDataset",
     "add_input_noise",
-    "arm_state",
     "build_dataset",
     "coarse_pairs",
     "data_hash",
     "fit_normalizer",
-    "lowpass",
     "make_sequence_dataset",
     "pad_last",
     "split_demonstrations",
     "upper_dim",
 ]
-
-USED_JOINTS: tuple[int, ...] = (0, 1, 3, 4, 5, 6)
-"""Column indices (J1 J2 J4 J5 J6 J7) of the joints the model sees; J3 (index 2) is locked."""
-
-STATE_DIM = 3 * len(USED_JOINTS)
-"""Channels of one arm's state [θ, θ̇, τ]: 18."""
-
-STATE_NAMES: tuple[str, ...] = tuple(
-    f"{q}_J{j + 1}" for q in ("theta", "dtheta", "tau") for j in USED_JOINTS
-)
-"""Names of the 18 state channels, in order."""
 
 _N = len(USED_JOINTS)
 UPPER_CONTENTS: dict[str, tuple[int, ...]] = {
@@ -81,9 +67,11 @@ UPPER_CONTENTS: dict[str, tuple[int, ...]] = {
     "theta,dtheta": tuple(range(2 * _N)),
     "theta,dtheta,tau": tuple(range(3 * _N)),
 }
-"""Upper-layer content name → indices of the follower-state channels it carries (6, 12, 18)."""
+"""Upper-layer content name → indices of the follower-state channels it carries (6, 12, 18).
 
-FILTER_MODES = ("zero_phase", "causal")
+The names spell the paper's f^upper = [θ], [θ, θ̇], [θ, θ̇, τ]; they are stored in every
+checkpoint, study key and command line, so θ̇ keeps its ``dtheta`` there (the channel is
+``omega`` in :data:`~efb_pin.state.STATE_NAMES` and in the recordings)."""
 
 STD_FLOOR = 1e-6
 """A channel whose training std is below this is treated as constant: its std is set to 1."""
@@ -93,124 +81,6 @@ def upper_dim(upper: str) -> int:
     """Number of channels of the upper-layer content ``upper`` (6, 12 or 18)."""
     check_choice("upper", upper, UPPER_CONTENTS)
     return len(UPPER_CONTENTS[upper])
-
-
-@dataclass(frozen=True)
-class Recipe:
-    """Data and optimisation settings; defaults are the paper's.
-
-    Attributes:
-        dt: fine sampling period of the demonstrations [s].
-        stride: down-sampling factor (coarse = network step = ``stride * dt`` = 20 ms).
-        horizon: H, how many network steps ahead the upper layer's target lies (paper: 10).
-        refresh: R, network steps between renewals of that target (paper: 10; 1 = sliding).
-        cutoff: low-pass cut-off applied to the teacher data [rad/s].
-        noise_var: variance of the Gaussian noise added to the normalised inputs.
-        lr: Adam learning rate.
-        batch_size: sequences per optimisation step.
-        epochs: passes over the training sequences.
-        filter_mode: ``"zero_phase"`` (forward then backward, no lag) or ``"causal"``.
-    """
-
-    dt: float = 0.002
-    stride: int = 10
-    horizon: int = 10
-    refresh: int = 10
-    cutoff: float = 20.0
-    noise_var: float = 0.01
-    lr: float = 1e-4
-    batch_size: int = 16
-    epochs: int = 1000
-    filter_mode: str = "zero_phase"
-
-    def __post_init__(self) -> None:
-        for name in ("dt", "cutoff", "lr", "noise_var"):
-            v = getattr(self, name)
-            ok = isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool)
-            if not ok or not math.isfinite(v) or v < 0 or (v == 0 and name != "noise_var"):
-                need = "a finite number >= 0" if name == "noise_var" else "a positive finite number"
-                raise InvalidInput(f"Recipe.{name}={v!r} must be {need}")
-            object.__setattr__(self, name, float(v))
-        for name in ("stride", "horizon", "refresh", "batch_size", "epochs"):
-            v = getattr(self, name)
-            if not isinstance(v, (int, np.integer)) or isinstance(v, bool) or v < 1:
-                raise InvalidInput(f"Recipe.{name}={v!r} must be an int >= 1")
-            object.__setattr__(self, name, int(v))
-        check_choice("Recipe.filter_mode", self.filter_mode, FILTER_MODES)
-        nyquist = math.pi / self.dt
-        if self.cutoff >= nyquist:
-            raise InvalidInput(
-                f"Recipe.cutoff={self.cutoff} rad/s must be below the Nyquist frequency "
-                f"pi/dt={nyquist:.1f} rad/s"
-            )
-
-    @property
-    def timing(self) -> UpperTiming:
-        """The upper-layer timing (H, R) the training pairs are built with."""
-        return UpperTiming(self.horizon, self.refresh)
-
-    def to_dict(self) -> dict:
-        """JSON-safe dict of the fields."""
-        return asdict(self)
-
-    @classmethod
-    def from_dict(cls, d: dict) -> Recipe:
-        """Inverse of :meth:`to_dict`; unknown keys raise :class:`InvalidInput`."""
-        known = set(cls.__dataclass_fields__)
-        extra = sorted(set(d) - known)
-        if extra:
-            raise InvalidInput(f"unknown Recipe keys {extra}; valid keys: {sorted(known)}")
-        return cls(**d)
-
-
-def arm_state(arm: ArmRecord) -> np.ndarray:
-    """The 18-channel state [θ, θ̇, τ] of the used joints, (T, 18), [rad, rad/s, N·m]."""
-    cols = list(USED_JOINTS)
-    return np.concatenate([arm.theta[:, cols], arm.omega[:, cols], arm.tau[:, cols]], axis=1)
-
-
-def lowpass(x: np.ndarray, cutoff: float, dt: float, zero_phase: bool) -> np.ndarray:
-    """First-order low-pass ``cutoff/(s + cutoff)`` along axis 0 of ``x`` (T,) or (T, C).
-
-    Discretisation: bilinear (Tustin) transform pre-warped at ``cutoff``, so the discrete
-    filter's gain at exactly ``cutoff`` rad/s is 1/√2 (−3 dB) and its DC gain is 1::
-
-        K = tan(cutoff·dt/2),  y[n] = a·y[n-1] + b·(x[n] + x[n-1]),
-        b = K/(1+K),           a = (1-K)/(1+K)
-
-    The filter starts in steady state at the first sample (``y[-1] = x[-1] = x[0]``), so a
-    constant signal passes unchanged. With ``zero_phase`` it is run forward and then
-    backward (starting in steady state at the last sample): no lag, gain squared (1/2 at
-    the cut-off). Only for teacher data: the backward pass uses future samples.
-    Returns a new float64 array of the same shape.
-    """
-    arr = np.array(x, dtype=np.float64, copy=True)
-    if arr.ndim not in (1, 2) or arr.shape[0] < 1:
-        raise InvalidInput(
-            f"lowpass expects x of shape (T,) or (T, C) with T >= 1, got {arr.shape}"
-        )
-    if not (cutoff > 0 and dt > 0) or cutoff * dt >= math.pi:
-        raise InvalidInput(f"lowpass needs 0 < cutoff < pi/dt, got cutoff={cutoff}, dt={dt}")
-    k = math.tan(cutoff * dt / 2.0)
-    b = k / (1.0 + k)
-    a = (1.0 - k) / (1.0 + k)
-    y = _first_order(arr, a, b)
-    if zero_phase:
-        y = _first_order(y[::-1], a, b)[::-1].copy()
-    return y
-
-
-def _first_order(x: np.ndarray, a: float, b: float) -> np.ndarray:
-    u = np.empty_like(x)
-    u[0] = 2.0 * b * x[0]
-    u[1:] = b * (x[1:] + x[:-1])
-    y = np.empty_like(x)
-    prev = x[0]
-    # y[-1] = x[0]: steady state for a constant x[0]; y[0] = a x0 + 2b x0 = x0.
-    for n in range(x.shape[0]):
-        prev = a * prev + u[n]
-        y[n] = prev
-    return y
 
 
 def _check_demos(demos: Sequence[Demonstration], what: str, recipe: Recipe) -> list[Demonstration]:
@@ -250,7 +120,7 @@ def coarse_pairs(
     f_raw = arm_state(demo.follower)
     l_raw = arm_state(demo.leader)
     teacher = np.concatenate([f_raw, l_raw], axis=1)
-    teacher = lowpass(
+    teacher = offline_lowpass(
         teacher, recipe.cutoff, recipe.dt, zero_phase=recipe.filter_mode == "zero_phase"
     )
     out = []
@@ -317,14 +187,9 @@ class Normalizer:
 
     def __post_init__(self) -> None:
         for name in ("f_mean", "f_std", "l_mean", "l_std"):
-            arr = np.array(getattr(self, name), dtype=np.float64, copy=True)
-            if arr.shape != (STATE_DIM,) or not np.all(np.isfinite(arr)):
-                raise InvalidInput(
-                    f"Normalizer.{name} must be {STATE_DIM} finite numbers, got shape {arr.shape}"
-                )
+            arr = check_array(getattr(self, name), f"Normalizer.{name}", (STATE_DIM,), readonly=True)
             if name.endswith("std") and np.any(arr <= 0):
                 raise InvalidInput(f"Normalizer.{name} must be positive, got {arr.tolist()}")
-            arr.setflags(write=False)
             object.__setattr__(self, name, arr)
 
     def _f(self, channels: Sequence[int] | None) -> tuple[np.ndarray, np.ndarray]:
@@ -519,13 +384,7 @@ def data_hash(demos: Sequence[Demonstration]) -> str:
     h = hashlib.sha256()
     for d in demos:
         h.update(f"demo|{d.character}|{d.seed}|{d.dt!r}|".encode())
-        arrays = {
-            f"{arm}/{n}": getattr(getattr(d, arm), n)
-            for arm in ("leader", "follower")
-            for n in ("theta", "omega", "tau", "tau_ref")
-        }
-        arrays.update(board_force=d.board_force, pen_tip=d.pen_tip, pen_xy=d.pen_xy, ink=d.ink)
-        for name, arr in arrays.items():
+        for name, arr in d.arrays().items():
             a = np.ascontiguousarray(arr)
             h.update(f"{name}|{a.dtype.str}|{a.shape}|".encode())
             h.update(a.tobytes())

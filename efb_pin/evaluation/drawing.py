@@ -1,15 +1,15 @@
-"""Evaluation of written characters: drawings, IoU, distances and joint-angle errors.
+"""Drawings and their IoU: ink polylines, the shared raster canvas, the paper's IoU, the picture.
 
 A *drawing* is a list of polylines of pen-tip positions on the board [m], each of
 shape (n, 2) (x to the right, y up). :func:`ink_polylines` turns a simulated pen-tip
 trace into a drawing. Two drawings are compared on ONE shared :class:`Canvas`:
 
 * :func:`iou_of_drawings` rasterises both with a round pen of width ``pen_width`` and
-  returns intersection over union of the inked pixels (the paper's IoU);
-* :func:`mean_symmetric_distance` is the mean distance between the two pen paths [m];
-* :func:`angular_error_mse` is the paper's joint-angle error between the upper layer's
-  command and the response [rad^2];
+  returns intersection over union of the inked pixels (the paper's IoU,
+  B^upper ∩ B^output / B^upper ∪ B^output);
 * :func:`save_comparison_png` writes the paper-style overlay image.
+
+Distances and joint-angle errors are in :mod:`efb_pin.evaluation.metrics`.
 
 Raster convention: pixel (row, col) covers the board square
 ``x in [x_min + col / px_per_m, x_min + (col + 1) / px_per_m)`` and
@@ -29,19 +29,19 @@ from typing import Sequence
 import cv2
 import numpy as np
 
-from ._io import check_writable, write_bytes_atomic
-from .characters import resample_polyline
-from .errors import InvalidInput
+from .._checks import check_array, check_number
+from .._io import check_writable, write_bytes_atomic
+from ..errors import InvalidInput
 
 __all__ = [
+    "DEFAULT_PEN_WIDTH",
+    "DEFAULT_PX_PER_M",
     "Canvas",
+    "as_drawing",
     "ink_polylines",
-    "rasterize",
     "iou",
     "iou_of_drawings",
-    "mean_symmetric_distance",
-    "angular_error_mse",
-    "angular_error_signed_sum",
+    "rasterize",
     "save_comparison_png",
 ]
 
@@ -59,21 +59,11 @@ OUTPUT_BGR = (0, 0, 0)
 Polylines = Sequence[np.ndarray]
 
 
-# ----------------------------------------------------------------------------- checks
+# ----------------------------------------------------------------------------- drawings
 
 
-def _positive(name: str, value: object) -> float:
-    try:
-        v = float(value)  # type: ignore[arg-type]
-    except (TypeError, ValueError):
-        raise InvalidInput(f"{name} must be a positive finite number, got {value!r}") from None
-    if not (math.isfinite(v) and v > 0):
-        raise InvalidInput(f"{name} must be a positive finite number, got {value!r}")
-    return v
-
-
-def _polylines(polylines: Polylines, name: str) -> list[np.ndarray]:
-    """Validate a drawing; return its non-empty polylines as float64 (n, 2) arrays."""
+def as_drawing(polylines: Polylines, name: str) -> list[np.ndarray]:
+    """Check a drawing; return its non-empty polylines as float64 (n, 2) arrays."""
     if isinstance(polylines, np.ndarray) and polylines.ndim == 2:
         raise InvalidInput(
             f"{name} must be a list of (n, 2) polylines, got one array of shape "
@@ -85,37 +75,8 @@ def _polylines(polylines: Polylines, name: str) -> list[np.ndarray]:
         raise InvalidInput(
             f"{name} must be a list of (n, 2) polylines, got {type(polylines).__name__}"
         ) from None
-    out = []
-    for i, line in enumerate(items):
-        p = np.asarray(line, dtype=np.float64)
-        if p.ndim != 2 or p.shape[1] != 2:
-            raise InvalidInput(f"{name}[{i}] must have shape (n, 2), got shape {p.shape}")
-        if p.shape[0] == 0:
-            continue
-        if not np.all(np.isfinite(p)):
-            raise InvalidInput(f"{name}[{i}] contains non-finite values (NaN or inf)")
-        out.append(p)
-    return out
-
-
-def _angles_pair(theta_upper: np.ndarray, theta_res: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    a = np.asarray(theta_upper, dtype=np.float64)
-    b = np.asarray(theta_res, dtype=np.float64)
-    if a.ndim != 2 or a.shape[0] < 1 or a.shape[1] < 1:
-        raise InvalidInput(
-            f"theta_upper must have shape (T, n) with T, n >= 1, got shape {a.shape}"
-        )
-    if b.shape != a.shape:
-        raise InvalidInput(
-            f"theta_res must have the same shape as theta_upper {a.shape}, got shape {b.shape}"
-        )
-    for name, arr in (("theta_upper", a), ("theta_res", b)):
-        if not np.all(np.isfinite(arr)):
-            raise InvalidInput(f"{name} contains non-finite values (NaN or inf)")
-    return a, b
-
-
-# ----------------------------------------------------------------------------- traces
+    lines = (check_array(line, f"{name}[{i}]", ("n", 2)) for i, line in enumerate(items))
+    return [p for p in lines if len(p)]
 
 
 def ink_polylines(xy: np.ndarray, ink: np.ndarray) -> list[np.ndarray]:
@@ -133,10 +94,8 @@ def ink_polylines(xy: np.ndarray, ink: np.ndarray) -> list[np.ndarray]:
     list of arrays of shape (n, 2) [m], one per run of consecutive True samples, in
     time order; a run of one sample gives a one-point polyline (a dot).
     """
-    p = np.asarray(xy, dtype=np.float64)
+    p = check_array(xy, "xy", ("T", 2), finite=False)
     m = np.asarray(ink)
-    if p.ndim != 2 or p.shape[1] != 2:
-        raise InvalidInput(f"xy must have shape (T, 2), got shape {p.shape}")
     if m.shape != (p.shape[0],):
         raise InvalidInput(
             f"ink must have shape (T,) = ({p.shape[0]},) to match xy {p.shape}, got shape {m.shape}"
@@ -169,14 +128,8 @@ class Canvas:
 
     def __post_init__(self) -> None:
         for name in ("x_min", "x_max", "y_min", "y_max"):
-            v = getattr(self, name)
-            try:
-                ok = math.isfinite(float(v))
-            except (TypeError, ValueError):
-                ok = False
-            if not ok:
-                raise InvalidInput(f"Canvas.{name} must be a finite number [m], got {v!r}")
-        _positive("Canvas.px_per_m", self.px_per_m)
+            check_number(getattr(self, name), f"Canvas.{name} [m]")
+        check_number(self.px_per_m, "Canvas.px_per_m", positive=True)
         if not self.x_max > self.x_min:
             raise InvalidInput(
                 f"Canvas needs x_max > x_min, got x_min={self.x_min!r}, x_max={self.x_max!r}"
@@ -219,15 +172,10 @@ class Canvas:
         Pass all drawings that will be compared so they share one canvas. Raises
         :class:`InvalidInput` if the drawings hold no point at all.
         """
-        try:
-            margin_f = float(margin)
-        except (TypeError, ValueError):
-            margin_f = float("nan")
-        if not (math.isfinite(margin_f) and margin_f >= 0):
-            raise InvalidInput(f"margin must be a finite number >= 0 [m], got {margin!r}")
-        ppm = _positive("px_per_m", px_per_m)
+        margin_f = check_number(margin, "margin [m]", minimum=0)
+        ppm = check_number(px_per_m, "px_per_m", positive=True)
         lines = [
-            p for i, d in enumerate(polyline_lists) for p in _polylines(d, f"polyline_lists[{i}]")
+            p for i, d in enumerate(polyline_lists) for p in as_drawing(d, f"polyline_lists[{i}]")
         ]
         if not lines:
             raise InvalidInput("Canvas.around: the given drawings contain no point")
@@ -349,8 +297,8 @@ def rasterize(
         raise InvalidInput(f"canvas must be a Canvas, got {type(canvas).__name__}")
     if method not in ("opencv", "exact"):
         raise InvalidInput(f"method={method!r}; choose 'opencv' or 'exact'")
-    lines = _polylines(polylines, "polylines")
-    width_px = max(1.0, _positive("pen_width", pen_width) * canvas.px_per_m)
+    lines = as_drawing(polylines, "polylines")
+    width_px = max(1.0, check_number(pen_width, "pen_width", positive=True) * canvas.px_per_m)
     if not lines:
         return np.zeros(canvas.shape, dtype=bool)
     if method == "opencv":
@@ -404,9 +352,9 @@ def iou_of_drawings(
     reference. Raises :class:`InvalidInput` if the shared canvas would exceed
     :data:`MAX_CANVAS_PIXELS` (e.g. an output scribbled over metres of board).
     """
-    ref = _polylines(ref_polylines, "ref_polylines")
-    out = _polylines(out_polylines, "out_polylines")
-    width = _positive("pen_width", pen_width)
+    ref = as_drawing(ref_polylines, "ref_polylines")
+    out = as_drawing(out_polylines, "out_polylines")
+    width = check_number(pen_width, "pen_width", positive=True)
     if not ref:
         raise InvalidInput("ref_polylines is empty: the reference drawing has no ink")
     if not out:
@@ -419,102 +367,6 @@ def iou_of_drawings(
         return 0.0
     canvas = Canvas.around(ref, out, margin=width, px_per_m=px_per_m)
     return iou(rasterize(ref, canvas, width), rasterize(out, canvas, width))
-
-
-# ----------------------------------------------------------------------------- distances
-
-
-def _decimate(p: np.ndarray, tol: float) -> np.ndarray:
-    """Drop vertices closer than ``tol`` to the previous kept one (the last one is always kept)."""
-    if len(p) <= 2:
-        return p
-    keep = [0]
-    last = p[0]
-    for i in range(1, len(p) - 1):
-        if math.hypot(p[i, 0] - last[0], p[i, 1] - last[1]) >= tol:
-            keep.append(i)
-            last = p[i]
-    keep.append(len(p) - 1)
-    return p[keep]
-
-
-def _directed_mean_distance(a: list[np.ndarray], b: list[np.ndarray], res: float) -> float:
-    """Mean distance [m] from points sampled every <= ``res`` [m] along drawing a to drawing b."""
-    pts = np.concatenate([resample_polyline(p, res) for p in a])
-    p0, p1 = _segments([_decimate(p, 0.25 * res) for p in b])
-    d = p1 - p0
-    dd = np.einsum("ij,ij->i", d, d)
-    inv = np.where(dd > 0, 1.0 / np.where(dd > 0, dd, 1.0), 0.0)
-    best = np.empty(len(pts))
-    chunk = max(1, (1 << 16) // max(1, len(p0)))
-    for k in range(0, len(pts), chunk):
-        q = pts[k : k + chunk]
-        wx = q[:, 0, None] - p0[None, :, 0]
-        wy = q[:, 1, None] - p0[None, :, 1]
-        t = np.clip((wx * d[None, :, 0] + wy * d[None, :, 1]) * inv[None, :], 0.0, 1.0)
-        ex, ey = wx - t * d[None, :, 0], wy - t * d[None, :, 1]
-        best[k : k + chunk] = np.min(ex * ex + ey * ey, axis=1)
-    return float(np.mean(np.sqrt(best)))
-
-
-def mean_symmetric_distance(
-    ref_polylines: Polylines, out_polylines: Polylines, px_per_m: float = DEFAULT_PX_PER_M
-) -> float:
-    """Symmetric mean distance between two pen paths [m].
-
-    ``0.5 * (mean_{p in ref} dist(p, out) + mean_{q in out} dist(q, ref))``, where the
-    means run over points taken uniformly by arc length along each path (one point for
-    a dot) and ``dist`` is the exact distance to the other drawing's polylines. The pen
-    width does not enter: this compares pen-tip paths (centre lines).
-
-    Parameters
-    ----------
-    ref_polylines, out_polylines:
-        Drawings, lists of (n, 2) board positions [m]; ``ref_polylines`` must not be empty.
-    px_per_m:
-        Resolution [1/m]: paths are sampled every ``1 / px_per_m`` and vertices of the
-        other path closer than ``0.25 / px_per_m`` are merged, so the result is accurate
-        to about a quarter of a pixel.
-
-    Returns
-    -------
-    Distance [m]; ``inf`` when the output drawing is empty.
-    """
-    ref = _polylines(ref_polylines, "ref_polylines")
-    out = _polylines(out_polylines, "out_polylines")
-    res = 1.0 / _positive("px_per_m", px_per_m)
-    if not ref:
-        raise InvalidInput("ref_polylines is empty: the reference drawing has no ink")
-    if not out:
-        return math.inf
-    return 0.5 * (_directed_mean_distance(ref, out, res) + _directed_mean_distance(out, ref, res))
-
-
-# ----------------------------------------------------------------------------- joint angles
-
-
-def angular_error_mse(theta_upper: np.ndarray, theta_res: np.ndarray) -> float:
-    """Mean squared joint-angle error [rad^2], averaged over time and joints.
-
-    ``mean_{k, j} (theta_upper[k, j] - theta_res[k, j])^2`` for arrays of shape (T, n)
-    [rad] (n = 6 joints in the paper's tables). This is the quantity the paper reports
-    under the heading "MSE"; see :func:`angular_error_signed_sum` for its equation taken
-    literally.
-    """
-    a, b = _angles_pair(theta_upper, theta_res)
-    return float(np.mean((a - b) ** 2))
-
-
-def angular_error_signed_sum(theta_upper: np.ndarray, theta_res: np.ndarray) -> np.ndarray:
-    """Per-joint signed sum of the angle error [rad], shape (n,).
-
-    ``sum_k (theta_upper[k] - theta_res[k])`` for arrays of shape (T, n) [rad]: the
-    paper's angular-error equation read literally (no square, no mean). The section
-    is headed MSE and the reported numbers are MSE, so use :func:`angular_error_mse`
-    to compare with the paper; this signed sum only shows a systematic bias.
-    """
-    a, b = _angles_pair(theta_upper, theta_res)
-    return np.sum(a - b, axis=0)
 
 
 # ----------------------------------------------------------------------------- images
@@ -551,15 +403,13 @@ def save_comparison_png(
     -------
     The path written.
     """
-    import cv2
-
     p = Path(path)
     if p.suffix.lower() != ".png":
         raise InvalidInput(f"path must end in .png, got {str(p)!r}")
     check_writable(p, overwrite)
-    ref = _polylines(ref_polylines, "ref_polylines")
-    out = _polylines(out_polylines, "out_polylines")
-    width = _positive("pen_width", pen_width)
+    ref = as_drawing(ref_polylines, "ref_polylines")
+    out = as_drawing(out_polylines, "out_polylines")
+    width = check_number(pen_width, "pen_width", positive=True)
     canvas = Canvas.around(ref, out, margin=max(2.0 * width, 0.005), px_per_m=px_per_m)
     img = np.full(canvas.shape + (3,), 255, dtype=np.uint8)
     img[rasterize(ref, canvas, width)] = REFERENCE_BGR

@@ -1,0 +1,174 @@
+"""Evaluating autonomous runs the paper's way: IoU of the drawings, angular error, 5 trials.
+
+For each trial the follower runs autonomously (:func:`~efb_pin.hierarchy.runtime.run_autonomous`)
+and is compared with the upper layer's own recording (the bilateral demonstration it
+replays): the IoU of the two inks at a 2 mm pen (the paper's measure) and at a 4 mm pen,
+the symmetric mean distance between the inks [mm], and the angular error — the mean
+squared error over time and the six used joints between the upper layer's angles and the
+response angles [rad²]. (The paper's formula is a plain signed sum under an "MSE" heading;
+we report the MSE, and the signed sum per joint alongside.)
+
+Trials differ by seeded sensor noise (encoder offsets and white angle noise) and a small
+initial-pose perturbation; see :class:`~efb_pin.presets.RunSettings`.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from .._io import write_text_atomic
+from ..recording import Demonstration
+from ..errors import InvalidInput
+from ..hierarchy.error_feedback import correction_spectrum
+from ..hierarchy.runtime import AutonomousRun, RunSettings, run_autonomous
+from ..state import USED_JOINTS
+from .drawing import ink_polylines, iou_of_drawings, save_comparison_png
+from .metrics import (
+    METRICS,
+    angular_error_mse,
+    angular_error_signed_sum,
+    mean_symmetric_distance,
+    summarize,
+)
+
+if TYPE_CHECKING:
+    from ..learning.lower_layer import LowerLayer
+
+__all__ = ["METRICS", "PEN_WIDTHS_MM", "Evaluation", "evaluate", "save_evaluation", "summarize",
+           "trial_metrics"]
+
+PEN_WIDTHS_MM = (1, 2, 3, 4, 5, 6)
+"""Pen widths [mm] at which every trial's IoU is computed: the paper's images came from a
+camera, so the 2 mm pen of the main tables is our assumption; the curve shows how much the
+conclusions depend on it."""
+
+
+def trial_metrics(run: AutonomousRun, recording: Demonstration, lower=None) -> dict:
+    """Metrics of one autonomous run against the upper layer's ``recording``.
+
+    A run that diverged is scored over the recording's FULL length, as if the arm had
+    stayed frozen at its last finite measured pose for the rest of it: it can only lose by
+    stopping early (scoring just the part before divergence once let a run that diverged at
+    once score a better angular error than every complete one). Its ink is what it drew
+    before diverging. ``diverged`` holds the message. With ``lower`` (for its training
+    statistics), the spectrum of the feedback's correction is summarised too.
+    """
+    ref = ink_polylines(recording.pen_xy, recording.ink)
+    out = ink_polylines(run.pen_xy, run.ink)
+    used = list(USED_JOINTS)
+    th_up = recording.follower.theta[:, used]
+    th = _full_length(run.theta[:, used], len(recording))
+    dist = mean_symmetric_distance(ref, out) if out else float("inf")
+    spectrum = {"share_above_20hz": None, "lag1_autocorr": None, "rms": 0.0}
+    if lower is not None and len(run.calls.get("correction", ())):
+        scale = lower.normalizer.f_std[list(lower.upper_channels)]
+        dt_net = lower.recipe.dt * lower.recipe.stride if lower.recipe else 0.02
+        sp = correction_spectrum(run.calls["correction"], scale, dt_net)
+        spectrum = {k: sp[k] for k in spectrum}
+    by_width = {w: iou_of_drawings(ref, out, w * 1e-3) for w in PEN_WIDTHS_MM}
+    return {
+        "seed": run.seed,
+        "iou_2mm": by_width[2],
+        "iou_4mm": by_width[4],
+        "iou_by_width_mm": {str(w): v for w, v in by_width.items()},
+        "distance_mm": 1000.0 * dist,
+        "angular_mse": angular_error_mse(th_up, th),
+        "angular_signed_sum": angular_error_signed_sum(th_up, th).tolist(),
+        "ink_fraction": float(np.mean(run.ink)) if len(run.ink) else 0.0,
+        "diverged": run.diverged,
+        "correction_share_above_20hz": spectrum["share_above_20hz"],
+        "correction_lag1_autocorr": spectrum["lag1_autocorr"],
+        "correction_rms": spectrum["rms"],
+    }
+
+
+def _full_length(theta: np.ndarray, n: int) -> np.ndarray:
+    """``theta`` (m, C) extended to n rows by holding its last finite row (zeros if none)."""
+    theta = np.asarray(theta, dtype=np.float64)[:n]
+    finite = np.flatnonzero(np.all(np.isfinite(theta), axis=1))
+    m = int(finite[-1]) + 1 if len(finite) else 0
+    out = np.empty((n, theta.shape[1]))
+    out[:m] = theta[:m]
+    out[m:] = theta[m - 1] if m else 0.0
+    return out
+
+
+@dataclass
+class Evaluation:
+    """Per-trial metrics, their mean ± std, and the last trial's run (for pictures)."""
+
+    trials: list[dict]
+    summary: dict
+    last_run: AutonomousRun
+    settings: RunSettings
+    first_run: AutonomousRun | None = None
+
+    def to_dict(self) -> dict:
+        return {"settings": self.settings.to_dict(), "summary": self.summary, "trials": self.trials}
+
+
+def evaluate(
+    lower: LowerLayer,
+    recording: Demonstration,
+    settings: RunSettings = RunSettings(),
+    trials: int = 5,
+    seed: int = 0,
+    progress: bool = False,
+) -> Evaluation:
+    """Run ``trials`` autonomous trials (seeds seed, seed+1, ...) of ``lower`` replaying the
+    upper layer's ``recording``, and compute the metrics."""
+    from tqdm.auto import tqdm
+
+    if not isinstance(trials, int) or trials < 1:
+        raise InvalidInput(f"trials must be a positive integer, got {trials!r}")
+    rows = []
+    run = first = None
+    label = "w/ feedback" if settings.feedback else "w/o feedback"
+    for i in tqdm(range(trials), desc=f"{recording.character!r} {label}", disable=not progress):
+        run = run_autonomous(lower, recording, settings, seed=seed + i)
+        rows.append(trial_metrics(run, recording, lower))
+        first = first or run
+    return Evaluation(rows, summarize(rows), run, settings, first)
+
+
+def save_evaluation(
+    out_dir: str | Path,
+    ev: Evaluation,
+    recording: Demonstration,
+    info: dict,
+    overwrite: bool = False,
+) -> list[Path]:
+    """Write metrics.json, trials.csv and drawing.png (the paper's style) into ``out_dir``."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    doc = {"info": info} | ev.to_dict()
+    paths = [write_text_atomic(out / "metrics.json", json.dumps(doc, indent=2), overwrite)]
+    buf = io.StringIO()
+    cols = ["seed", *METRICS, "ink_fraction", "diverged"]
+    w = csv.DictWriter(buf, fieldnames=cols, extrasaction="ignore")
+    w.writeheader()
+    for row in ev.trials:
+        w.writerow(row)
+    paths.append(write_text_atomic(out / "trials.csv", buf.getvalue(), overwrite))
+    s = ev.summary
+    title = (
+        f"{recording.character} {'w/' if ev.settings.feedback else 'w/o'} feedback  IoU "
+        f"{s['iou_2mm']['mean']:.2f}±{s['iou_2mm']['std']:.2f}"
+    )
+    paths.append(
+        save_comparison_png(
+            out / "drawing.png",
+            ink_polylines(recording.pen_xy, recording.ink),
+            ink_polylines(ev.last_run.pen_xy, ev.last_run.ink),
+            overwrite=overwrite,
+            title=title,
+        )
+    )
+    return paths

@@ -1,0 +1,412 @@
+"""Every number the study chose, as frozen, named entries (printed in results, easy to diff).
+
+Five kinds of settings, each a frozen dataclass whose defaults are the values used
+throughout, with ``to_dict()`` (JSON-safe) and ``from_dict()`` (its inverse; unknown keys
+are refused):
+
+* :class:`ControlGains` — the hybrid controller's gains (:data:`CRANE_X7_RIG`);
+* :class:`BoardSettings` — where the whiteboard is and its contact law's numbers (the
+  :class:`~efb_pin.dynamics.whiteboard.Whiteboard` is a BoardSettings with geometry and the
+  law);
+* :class:`OperatorStyle` — how the simulated person writes;
+* :class:`Recipe` — the lower layer's training data and optimisation (the paper's values);
+* :class:`RunSettings` — how an autonomous run is made (error feedback, timing, noise).
+
+:data:`PRESETS` names the entries of each kind; ``tests/test_presets.py`` checks that every
+entry is frozen and survives ``from_dict(to_dict())``. What the robot *is* (masses, nominal
+inertias, friction, servo limits) lives with its model in :mod:`efb_pin.dynamics.model`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, fields
+from typing import Any
+
+import numpy as np
+
+from ._checks import check_array, check_int, check_number
+from .errors import InvalidInput, check_choice
+from .hierarchy.error_feedback import READINGS
+from .hierarchy.upper_layer import UpperTiming
+from .state import LOCKED_JOINT
+
+__all__ = [
+    "COMMAND_MODES",
+    "CRANE_X7_RIG",
+    "FILTER_MODES",
+    "GAIN_PRESETS",
+    "PRESETS",
+    "BoardSettings",
+    "ControlGains",
+    "OperatorStyle",
+    "Recipe",
+    "RunSettings",
+    "get_gains",
+    "get_preset",
+]
+
+
+def _from_dict(cls, d: dict, tuples: tuple[str, ...] = ()):
+    """``cls(**d)`` after refusing unknown keys; the fields in ``tuples`` become tuples."""
+    if not isinstance(d, dict):
+        raise InvalidInput(f"a {cls.__name__} is rebuilt from a dict, got {type(d).__name__}")
+    known = {f.name for f in fields(cls) if f.init}
+    extra = sorted(set(d) - known)
+    if extra:
+        raise InvalidInput(f"unknown {cls.__name__} keys {extra}; valid keys: {sorted(known)}")
+    kw = {k: tuple(v) if k in tuples and v is not None else v for k, v in d.items()}
+    return cls(**kw)
+
+
+# ----------------------------------------------------------------------------- gains
+
+
+@dataclass(frozen=True)
+class ControlGains:
+    """Per-joint gains of the position/force hybrid controller, J1..J7.
+
+    Attributes:
+        kp: Position gain Kp [1/s²], (7,).
+        kd: Velocity gain Kd [1/s], (7,).
+        kf: Force gain Kf [-], (7,).
+        cutoff: Observer and pseudo-derivative cut-off g [rad/s], (7,).
+        locked_joint: Index of the joint held by position control at ``locked_angle``
+            (2: the upper-arm twist J3), or None.
+        locked_angle: Its set-point [rad].
+        lock_kp, lock_kd: Gains of that position loop [1/s², 1/s] (full J_n, no /2).
+        dt: Control period [s].
+    """
+
+    name: str
+    kp: np.ndarray
+    kd: np.ndarray
+    kf: np.ndarray
+    cutoff: np.ndarray
+    locked_joint: int | None = LOCKED_JOINT
+    locked_angle: float = 0.0
+    lock_kp: float = 200.0
+    lock_kd: float = 25.0
+    dt: float = 0.002
+    note: str = ""
+
+    def __post_init__(self):
+        for name in ("kp", "kd", "kf", "cutoff"):
+            arr = check_array(getattr(self, name), f"ControlGains.{name}", ("n",), readonly=True)
+            object.__setattr__(self, name, arr)
+        check_number(self.dt, "ControlGains.dt", positive=True)
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        for k, v in d.items():
+            if isinstance(v, np.ndarray):
+                d[k] = v.tolist()
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> ControlGains:
+        """Inverse of :meth:`to_dict` (e.g. the gains stored with a recording)."""
+        return _from_dict(cls, d)
+
+
+#: The gains of a real CRANE-X7 bilateral rig (fact sheet §10) for the six used joints,
+#: unchanged: with the calibrated armature the simulated arm sees the rig's nominal inertias
+#: at the writing pose. One change: the J3 lock. The rig's J3 gains (961, 66) applied as a
+#: full-J_n position loop limit-cycle at ~0.2 rad in J1/J3 when no joint friction damps them
+#: (J1, J3 and J7 are nearly parallel at the writing pose and strongly coupled, and the
+#: pseudo-derivative at 20 rad/s lags a 31 rad/s loop); (200, 25) is stable with friction
+#: and leaves a ~1.5 mrad limit cycle without it (tests/test_control.py), while J3 stays
+#: within ~6 mrad of its centre during writing.
+CRANE_X7_RIG = ControlGains(
+    name="crane_x7_rig",
+    kp=[256, 196, 961, 144, 289, 324, 144],
+    kd=[40, 28, 66, 24, 34, 36, 24],
+    kf=[0.70, 0.70, 1.0, 1.0, 0.80, 1.0, 0.80],
+    cutoff=[15, 15, 20, 20, 20, 20, 20],
+    note="fact sheet §10 (lab rig), unchanged",
+)
+
+GAIN_PRESETS: dict[str, ControlGains] = {CRANE_X7_RIG.name: CRANE_X7_RIG}
+
+
+def get_gains(name: str) -> ControlGains:
+    """The gain preset called ``name`` (see :data:`GAIN_PRESETS`)."""
+    check_choice("gains", name, GAIN_PRESETS)
+    return GAIN_PRESETS[name]
+
+
+# ----------------------------------------------------------------------------- board
+
+
+@dataclass(frozen=True)
+class BoardSettings:
+    """Where the whiteboard is and the numbers of its contact law.
+
+    The surface passes through ``origin`` with outward ``normal``; board x runs along
+    ``axis_x``. Normal force f_n = max(0, k δ + c δ̇) at penetration δ, tangential friction
+    −μ f_n v_t / sqrt(|v_t|² + ε²) (see :class:`~efb_pin.dynamics.whiteboard.Whiteboard`).
+
+    The defaults: a horizontal board 0.08 m above the base, centred 0.30 m in front of it,
+    0.40 m wide (world y) and 0.30 m deep (world x). Its x axis points to the robot's right
+    (world −y) and its y axis away from the robot (world +x), so a character written with
+    "up" = board +y reads upright for someone standing behind the robot. Horizontal rather
+    than vertical: the pen then hangs straight down from the wrist with J3, J5 and J7 near
+    zero, gravity loads J2/J4/J6 only, and the pressing force is along gravity, which keeps
+    the writing pose far from joint limits and singularities. k = 3000 N/m: a felt marker's
+    tip compresses about 0.3–1 mm under the 1–3 N of writing, which is 2e3–1e4 N/m; we take
+    the softer end so that the pen's own compliance is in the law. c = 30 N·s/m gives a
+    damping ratio of about 0.3–0.5 for the 0.5–1 kg the arm's inertia presents at the tip,
+    so the pen does not bounce, yet the damper force at 5 cm/s of normal speed (1.5 N) stays
+    of the order of the writing force. μ = 0.25 is felt on melamine. The smooth Coulomb law
+    is linear below ε = 5 mm/s (a fifth of the writing speed): a smaller ε makes the
+    sticking pen a stiff damper (slope μ f_n/ε) that the plant's explicit substeps cannot
+    hold still above a few N. Ink is left where f_n exceeds ``ink_threshold``.
+
+    Attributes:
+        origin: A point of the surface, world frame [m], (3,).
+        normal: Outward surface normal, world frame, (3,).
+        axis_x: Board x axis, world frame, (3,).
+        stiffness: k [N/m].  damping: c [N·s/m].  friction: μ [-].
+        friction_smoothing: ε [m/s].  ink_threshold: [N].
+        half_extent: Half-sizes of the board along its x and y [m]; outside it there is no
+            contact (the pen can pass below the board's plane beside the board).
+    """
+
+    origin: tuple[float, float, float] = (0.30, 0.0, 0.08)
+    normal: tuple[float, float, float] = (0.0, 0.0, 1.0)
+    axis_x: tuple[float, float, float] = (0.0, -1.0, 0.0)
+    stiffness: float = 3000.0
+    damping: float = 30.0
+    friction: float = 0.25
+    friction_smoothing: float = 5e-3
+    ink_threshold: float = 0.05
+    half_extent: tuple[float, float] = (0.20, 0.15)
+
+    def to_dict(self) -> dict:
+        """JSON-safe dict of the fields (vectors as lists of floats)."""
+        return {
+            "origin": [float(x) for x in self.origin],
+            "normal": [float(x) for x in self.normal],
+            "axis_x": [float(x) for x in self.axis_x],
+            "stiffness": self.stiffness,
+            "damping": self.damping,
+            "friction": self.friction,
+            "friction_smoothing": self.friction_smoothing,
+            "ink_threshold": self.ink_threshold,
+            "half_extent": list(self.half_extent),
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict):
+        """Inverse of :meth:`to_dict` (e.g. the board stored with a recording)."""
+        return _from_dict(cls, d, tuples=("origin", "normal", "axis_x", "half_extent"))
+
+
+# ----------------------------------------------------------------------------- operator
+
+
+@dataclass(frozen=True)
+class OperatorStyle:
+    """How the simulated person writes (nominal values; a seeded
+    :class:`~efb_pin.operator.plan.Variation` perturbs them per demonstration).
+
+    Attributes:
+        height: Character cap height [m].
+        center: Character box centre in board coordinates [m].
+        speed: Top pen speed along a stroke [m/s].
+        accel: Acceleration along the path [m/s²].
+        lateral_accel: Largest centripetal acceleration on curves [m/s²] (sets the slow-down).
+        travel_speed: Pen-up travel speed [m/s].
+        lift: Pen-up height above the board [m].
+        press_depth: How far below the surface the hand aims while writing [m]; the pressing
+            force is about stiffness × (press_depth − pen compression).
+        press_time: Duration of the pen-down and pen-up phases [s].
+        dwell: Pause at each stroke's start and end [s].
+        stiffness: Hand stiffness [N/m] (a writing hand is 300–1000 N/m).
+        damping: Hand damping [N·s/m].
+        rot_stiffness: Orientation stiffness [N·m/rad].  rot_damping: [N·m·s/rad].
+        lookahead: How far ahead in time the hand aims [s].
+        visual_gain: How strongly the person corrects what they see the follower's pen do:
+            the hand's target moves by this times the in-plane error between the intended
+            path and the follower's pen tip [-].
+        visual_lag: Time constant of that visual correction [s] (a person's reaction).
+        tremor: Tremor force amplitude [N] (8–12 Hz).
+        settle: Still time before the first stroke [s].
+    """
+
+    height: float = 0.06
+    center: tuple[float, float] = (0.0, 0.0)
+    speed: float = 0.025
+    accel: float = 0.25
+    lateral_accel: float = 0.03
+    travel_speed: float = 0.05
+    lift: float = 0.008
+    press_depth: float = 0.0015
+    press_time: float = 0.25
+    dwell: float = 0.08
+    stiffness: float = 700.0
+    damping: float = 33.0
+    rot_stiffness: float = 6.0
+    rot_damping: float = 0.35
+    lookahead: float = 0.04
+    visual_gain: float = 1.0
+    visual_lag: float = 0.03
+    tremor: float = 0.03
+    settle: float = 0.3
+
+    def to_dict(self) -> dict:
+        """JSON-safe dict of the fields (``center`` as a list)."""
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> OperatorStyle:
+        """Inverse of :meth:`to_dict`."""
+        return _from_dict(cls, d, tuples=("center",))
+
+
+# ----------------------------------------------------------------------------- recipe
+
+FILTER_MODES = ("zero_phase", "causal")
+
+
+@dataclass(frozen=True)
+class Recipe:
+    """The lower layer's training data and optimisation; defaults are the paper's.
+
+    Attributes:
+        dt: fine sampling period of the demonstrations [s].
+        stride: down-sampling factor (coarse = network step = ``stride * dt`` = 20 ms).
+        horizon: H, how many network steps ahead the upper layer's target lies (paper: 10).
+        refresh: R, network steps between renewals of that target (paper: 10; 1 = sliding).
+        cutoff: low-pass cut-off applied to the teacher data [rad/s].
+        noise_var: variance of the Gaussian noise added to the normalised inputs.
+        lr: Adam learning rate.
+        batch_size: sequences per optimisation step.
+        epochs: passes over the training sequences.
+        filter_mode: ``"zero_phase"`` (forward then backward, no lag) or ``"causal"``.
+    """
+
+    dt: float = 0.002
+    stride: int = 10
+    horizon: int = 10
+    refresh: int = 10
+    cutoff: float = 20.0
+    noise_var: float = 0.01
+    lr: float = 1e-4
+    batch_size: int = 16
+    epochs: int = 1000
+    filter_mode: str = "zero_phase"
+
+    def __post_init__(self) -> None:
+        for name in ("dt", "cutoff", "lr", "noise_var"):
+            v = getattr(self, name)
+            if name == "noise_var":
+                v = check_number(v, f"Recipe.{name}", minimum=0)
+            else:
+                v = check_number(v, f"Recipe.{name}", positive=True)
+            object.__setattr__(self, name, v)
+        for name in ("stride", "horizon", "refresh", "batch_size", "epochs"):
+            object.__setattr__(self, name, check_int(getattr(self, name), f"Recipe.{name}", 1))
+        check_choice("Recipe.filter_mode", self.filter_mode, FILTER_MODES)
+        nyquist = math.pi / self.dt
+        if self.cutoff >= nyquist:
+            raise InvalidInput(
+                f"Recipe.cutoff={self.cutoff} rad/s must be below the Nyquist frequency "
+                f"pi/dt={nyquist:.1f} rad/s"
+            )
+
+    @property
+    def timing(self) -> UpperTiming:
+        """The upper-layer timing (H, R) the training pairs are built with."""
+        return UpperTiming(self.horizon, self.refresh)
+
+    def to_dict(self) -> dict:
+        """JSON-safe dict of the fields."""
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> Recipe:
+        """Inverse of :meth:`to_dict`; unknown keys raise :class:`InvalidInput`."""
+        return _from_dict(cls, d)
+
+
+# ----------------------------------------------------------------------------- run settings
+
+COMMAND_MODES = ("interpolate", "hold")
+"""How the follower's command moves between network steps (see :class:`RunSettings`)."""
+
+
+@dataclass(frozen=True)
+class RunSettings:
+    """How an autonomous run is made (recorded with every result).
+
+    Attributes:
+        feedback: Apply the error feedback.
+        feedback_mode: The reading of f̂(k+1), one of
+            :data:`~efb_pin.hierarchy.error_feedback.READINGS`.
+        feedback_gain: Gain g on the error (1 in the paper).
+        horizon, refresh: The upper layer's timing H, R [network steps]; None (default)
+            takes the lower layer's training timing (``Recipe.horizon``/``refresh``).
+        command: One of :data:`COMMAND_MODES`: ``"interpolate"`` steers the follower every
+            2 ms toward the leader state interpolated between the network's predictions,
+            ``"hold"`` applies each prediction at once.
+        angle_noise: Encoder noise std added to measured angles [rad].
+        init_noise: Std of the initial-pose perturbation of the used joints [rad].
+    """
+
+    feedback: bool = True
+    feedback_mode: str = "previous"
+    feedback_gain: float = 1.0
+    horizon: int | None = None
+    refresh: int | None = None
+    command: str = "interpolate"
+    angle_noise: float = 2e-4
+    init_noise: float = 2e-3
+
+    def __post_init__(self):
+        check_choice("feedback_mode", self.feedback_mode, READINGS)
+        check_choice("command", self.command, COMMAND_MODES)
+        object.__setattr__(self, "feedback_gain", check_number(self.feedback_gain, "feedback_gain"))
+        for name in ("horizon", "refresh"):
+            v = getattr(self, name)
+            if v is not None:
+                UpperTiming(**{name: v})  # validates: an int >= 1
+                object.__setattr__(self, name, int(v))
+        for name in ("angle_noise", "init_noise"):
+            v = check_number(getattr(self, name), f"{name} [rad]", minimum=0)
+            object.__setattr__(self, name, v)
+
+    def timing_for(self, lower) -> UpperTiming:
+        """The upper-layer timing of a run of ``lower``: these settings', else its training's."""
+        recipe = lower.recipe
+        h = self.horizon if self.horizon is not None else (recipe.horizon if recipe else 10)
+        r = self.refresh if self.refresh is not None else (recipe.refresh if recipe else 10)
+        return UpperTiming(h, r)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> RunSettings:
+        """Inverse of :meth:`to_dict`."""
+        return _from_dict(cls, d)
+
+
+# ----------------------------------------------------------------------------- registry
+
+PRESETS: dict[str, dict[str, Any]] = {
+    "gains": GAIN_PRESETS,
+    "board": {"horizontal": BoardSettings()},
+    "operator_style": {"careful": OperatorStyle()},
+    "recipe": {"paper": Recipe()},
+    "run": {"paper": RunSettings(), "without_feedback": RunSettings(feedback=False)},
+}
+"""Kind → name → entry: the settings the study is made of (the defaults are these)."""
+
+
+def get_preset(kind: str, name: str):
+    """The entry ``name`` of ``kind`` in :data:`PRESETS`."""
+    check_choice("preset kind", kind, PRESETS)
+    check_choice(f"{kind} preset", name, PRESETS[kind])
+    return PRESETS[kind][name]
+

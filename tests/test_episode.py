@@ -1,0 +1,86 @@
+"""The 500 Hz tick: what it records, when, and that timing it changes nothing."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from efb_pin.collect import record_demonstration
+from efb_pin.control.bilateral import BilateralController
+from efb_pin.control.hybrid import HybridController
+from efb_pin.dynamics import Plant, Whiteboard, load_crane_x7
+from efb_pin.episode import PHASES, Arm, Episode, Recorder, TimingRecorder, follower_episode
+from efb_pin.errors import InvalidInput, SimulationDiverged
+from efb_pin.presets import CRANE_X7_RIG
+from efb_pin.state import LOCKED_JOINT, STATE_DIM, USED_JOINTS, ArmState, arm_state
+
+N = 150
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return load_crane_x7()
+
+
+def test_timing_recorder_records_the_same_and_times_every_phase(robot):
+    timed = TimingRecorder(("leader", "follower"), board="follower")
+    demo = record_demonstration("1", 0, 0, robot=robot, recorder=timed)
+    plain = record_demonstration("1", 0, 0, robot=robot)
+    for key, arr in demo.arrays().items():
+        np.testing.assert_array_equal(arr, plain.arrays()[key], err_msg=key)
+    np.testing.assert_array_equal(timed.rows("follower/tau_ref"), demo.follower.tau_ref)
+    assert timed.n == len(demo) == timed.capacity
+    assert set(timed.seconds) == set(PHASES)
+    assert all(t >= 0 for t in timed.seconds.values())
+    assert timed.seconds["plant steps"] > 0 and timed.seconds["hand"] > 0
+    assert sum(timed.seconds.values()) <= timed.wall
+
+
+def test_rows_are_sampled_at_k_dt(robot):
+    """Row k holds the pen tip before tick k's step, i.e. after step k−1 (the plant's own trace)."""
+    theta0 = robot.reference_pose
+    hold = ArmState(theta0, np.zeros(7), np.zeros(7))  # the partner holds the writing pose
+    rec = Recorder(("follower",), board="follower", partners=True)
+    ep = follower_episode(robot, Whiteboard(), lambda k, states: (hold,), recorder=rec).run(N // 2)
+    ep.run(N - N // 2)  # a second run grows the recorder; the first rows stay
+    plant = ep["follower"].plant
+    np.testing.assert_array_equal(rec["pen_tip"][1:], np.array(plant.trace_tip)[:-1])
+    np.testing.assert_array_equal(rec["ink"][1:], plant.trace_ink[:-1])
+    np.testing.assert_array_equal(rec["follower/partner_theta"], np.tile(theta0, (N, 1)))
+    assert ep.k == N and ep.t == pytest.approx(N * CRANE_X7_RIG.dt)
+
+
+def test_a_failing_step_keeps_its_row(robot):
+    plant = Plant(robot, max_speed=1e-9)
+    far = ArmState(robot.reference_pose + 0.5, np.zeros(7), np.zeros(7))
+    arm = Arm("follower", plant, HybridController(robot, CRANE_X7_RIG, plant.measure()))
+    rec = Recorder(("follower",))
+    ep = Episode([arm], lambda k, states: (far,), recorder=rec)
+    with pytest.raises(SimulationDiverged):
+        ep.run(10)
+    assert ep.k == 0 and rec.n == 1
+    assert np.any(rec["follower/tau_ref"][0] != 0)
+
+
+def test_arms_must_share_the_control_period(robot):
+    slow = Plant(robot, dt=0.004)
+    arm = Arm("follower", slow, HybridController(robot, CRANE_X7_RIG, slow.measure()))
+    with pytest.raises(InvalidInput, match="periods"):
+        Episode([arm], lambda k, s: s)
+
+
+def test_bilateral_partners_are_each_other():
+    a, b = ArmState(*np.zeros((3, 7))), ArmState(*np.ones((3, 7)))
+    assert BilateralController.partners(0, (a, b)) == (b, a)
+
+
+def test_the_state_layout_and_its_inverse():
+    rng = np.random.default_rng(0)
+    s = ArmState(*rng.normal(size=(3, 7)))
+    x = arm_state(s)
+    assert x.shape == (STATE_DIM,) and LOCKED_JOINT not in USED_JOINTS
+    back = ArmState.from_channels(x)
+    for name in ("theta", "omega", "tau"):
+        np.testing.assert_array_equal(getattr(back, name)[list(USED_JOINTS)],
+                                      getattr(s, name)[list(USED_JOINTS)])
+        assert getattr(back, name)[LOCKED_JOINT] == 0.0
