@@ -62,8 +62,10 @@ def _cmd_run(a) -> int:
     if a.timing:
         t = get_timing(a.timing)
         timing = {"horizon": t.horizon, "refresh": t.refresh}
+    gain = a.feedback_gain if a.kp is None else a.kp
     settings = RunSettings(feedback=not a.no_feedback, feedback_mode=a.feedback_mode,
-                           feedback_gain=a.feedback_gain, **timing)
+                           feedback_gain=gain, feedback_law=a.feedback_law,
+                           feedback_ki=a.ki, feedback_kd=a.kd, **timing)
     ev = evaluate(lower, recording, settings, a.trials, seed=a.seed + 1000, progress=True)
     info = {"character": a.char, "checkpoint": str(a.checkpoint), "model": lower.kind, "upper_content": lower.upper}
     paths = save_evaluation(a.out, ev, recording, info, overwrite=a.overwrite)
@@ -131,7 +133,12 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--trials", type=int, default=5)
     r.add_argument("--no-feedback", action="store_true")
     r.add_argument("--feedback-mode", default="previous", choices=list(READINGS))
-    r.add_argument("--feedback-gain", type=float, default=1.0)
+    r.add_argument("--feedback-gain", type=float, default=1.0, help="gain g (the paper: 1)")
+    r.add_argument("--feedback-law", default="p", choices=["p", "pi", "pid"],
+                   help="law on the error: p (the paper's), pi, pid")
+    r.add_argument("--kp", type=float, default=None, help="proportional gain (= --feedback-gain)")
+    r.add_argument("--ki", type=float, default=0.0, help="integral gain [1/s] (pi, pid)")
+    r.add_argument("--kd", type=float, default=0.0, help="derivative gain [s] (pid)")
     r.add_argument("--timing", default=None, choices=["paper", "sliding", "next-step"],
                    help="upper-layer timing at run time (default: the network's training timing)")
     r.add_argument("--upper", default=None, choices=list(UPPER_CONTENTS),

@@ -344,7 +344,10 @@ class RunSettings:
         feedback: Apply the error feedback.
         feedback_mode: The reading of f̂(k+1), one of
             :data:`~efb_pin.hierarchy.error_feedback.READINGS`.
-        feedback_gain: Gain g on the error (1 in the paper).
+        feedback_gain: Gain g on the error (1 in the paper); the kp of a PI/PID law.
+        feedback_law: ``"p"`` (the paper's), ``"pi"`` or ``"pid"``
+            (:class:`~efb_pin.hierarchy.error_feedback.FeedbackLaw`).
+        feedback_ki, feedback_kd: integral [1/s] and derivative [s] gains of that law.
         horizon, refresh: The upper layer's timing H, R [network steps]; None (default)
             takes the lower layer's training timing (``Recipe.horizon``/``refresh``).
         command: One of :data:`COMMAND_MODES`: ``"interpolate"`` steers the follower every
@@ -357,6 +360,9 @@ class RunSettings:
     feedback: bool = True
     feedback_mode: str = "previous"
     feedback_gain: float = 1.0
+    feedback_law: str = "p"
+    feedback_ki: float = 0.0
+    feedback_kd: float = 0.0
     horizon: int | None = None
     refresh: int | None = None
     command: str = "interpolate"
@@ -367,6 +373,9 @@ class RunSettings:
         check_choice("feedback_mode", self.feedback_mode, READINGS)
         check_choice("command", self.command, COMMAND_MODES)
         object.__setattr__(self, "feedback_gain", check_number(self.feedback_gain, "feedback_gain"))
+        for name in ("feedback_ki", "feedback_kd"):
+            object.__setattr__(self, name, check_number(getattr(self, name), name))
+        self.law()  # validates the law and its gains
         for name in ("horizon", "refresh"):
             v = getattr(self, name)
             if v is not None:
@@ -375,6 +384,13 @@ class RunSettings:
         for name in ("angle_noise", "init_noise"):
             v = check_number(getattr(self, name), f"{name} [rad]", minimum=0)
             object.__setattr__(self, name, v)
+
+    def law(self):
+        """The :class:`~efb_pin.hierarchy.error_feedback.FeedbackLaw` of these settings."""
+        from .hierarchy.error_feedback import FeedbackLaw
+
+        return FeedbackLaw(self.feedback_law, kp=self.feedback_gain, ki=self.feedback_ki,
+                           kd=self.feedback_kd)
 
     def timing_for(self, lower) -> UpperTiming:
         """The upper-layer timing of a run of ``lower``: these settings', else its training's."""

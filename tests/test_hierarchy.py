@@ -458,3 +458,75 @@ def test_normalised_dataset_presents_the_runtimes_upper_input(demo, timing):
         other = ReplayedUpperLayer(d, tuple(ch), "next-step" if timing != "next-step" else "paper")
         z_other = (np.array([other.target(j) for j in range(L)]) - norm.f_mean[ch]) / norm.f_std[ch]
         assert not np.allclose(got, z_other, rtol=1e-3, atol=1e-3)
+
+
+# ----------------------------------------------------------------------------- PI / PID laws
+
+
+def law_loop(errors: np.ndarray, kp, ki, kd, windup_abs, ts=0.02, wd=50.0, pid=False):
+    """The PI/PID law written out step by step (an independent reference)."""
+    integral = np.zeros(errors.shape[1])
+    deriv = np.zeros(errors.shape[1])
+    last = None
+    out = []
+    a = np.exp(-ts * wd)
+    for e in errors:
+        integral = integral + ts * e
+        if ki:
+            integral = np.minimum(np.maximum(integral, -windup_abs / ki), windup_abs / ki)
+        c = kp * e + ki * integral
+        if pid:
+            if last is not None:
+                deriv = a * deriv + (1 - a) * (e - last) / ts
+            last = e
+            c = c + kd * deriv
+        out.append(c)
+    return np.array(out)
+
+
+@pytest.mark.parametrize("law, kp, ki, kd", [("pi", 0.5, 5.0, 0.0), ("pid", 1.0, 2.0, 0.01),
+                                               ("pi", 0.0, 50.0, 0.0)])
+def test_pi_pid_laws_against_a_loop(demo, upper6, law, kp, ki, kd):
+    from efb_pin.hierarchy.error_feedback import FeedbackLaw
+
+    scale = np.full(6, 0.05)
+    fb = ErrorFeedback(upper6, "previous", law=FeedbackLaw(law, kp=kp, ki=ki, kd=kd), scale=scale)
+    lower = FakeLower(6, allow_calls=False)
+    errors, corrections = [], []
+    for j in range(upper6.last + 1):
+        step = fb.lower_input(j, f_now(j), lower)
+        errors.append(step.reference - step.prediction)
+        corrections.append(step.correction)
+        assert_allclose(step.f_in, step.target + step.correction, rtol=1e-14, atol=1e-15)
+        fb.observe(f_hat_of(j))
+    want = law_loop(np.array(errors), kp, ki, kd, 1.0 * scale, pid=law == "pid")
+    assert_allclose(np.array(corrections), want, rtol=1e-12, atol=1e-14)
+    if law == "pi" and kp == 0:  # a pure integrator reaches its clamp: windup·σ
+        assert np.abs(np.array(corrections)).max() == pytest.approx(0.05, rel=1e-12)
+
+
+def test_p_law_is_the_papers_formula(demo, upper6):
+    from efb_pin.hierarchy.error_feedback import FeedbackLaw
+
+    a = ErrorFeedback(upper6, "previous", 0.7)
+    b = ErrorFeedback(upper6, "previous", law=FeedbackLaw("p", kp=0.7))
+    for j in range(20):
+        sa, sb = a.lower_input(j, f_now(j), None), b.lower_input(j, f_now(j), None)
+        assert_array_equal(sa.f_in, sb.f_in)
+        a.observe(f_hat_of(j))
+        b.observe(f_hat_of(j))
+
+
+def test_feedback_law_validation():
+    from efb_pin.hierarchy.error_feedback import FeedbackLaw
+
+    with pytest.raises(InvalidInput, match="feedback law='pd'"):
+        FeedbackLaw("pd")
+    with pytest.raises(InvalidInput, match="takes no ki/kd"):
+        FeedbackLaw("p", ki=1.0)
+    with pytest.raises(InvalidInput, match="takes no kd"):
+        FeedbackLaw("pi", ki=1.0, kd=0.1)
+    with pytest.raises(InvalidInput, match="ki=nan"):
+        FeedbackLaw("pi", ki=float("nan"))
+    with pytest.raises(InvalidInput, match="needs scale"):
+        ErrorFeedback(ReplayedUpperLayer(make_demo(0, T=403), UPPER_CONTENTS["theta"]), law=FeedbackLaw("pi", ki=1.0))

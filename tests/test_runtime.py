@@ -259,6 +259,30 @@ def test_feedback_input_matches_recomputation(lowers, upper, content, mode, gain
         assert_allclose(lower.step(c["f_j"][i], c["f_in"][i])[0], c["f_hat"][i], **TIGHT)
 
 
+@pytest.mark.parametrize("law, ki, kd", [("pi", 3.0, 0.0), ("pid", 3.0, 0.005)])
+def test_pi_and_pid_laws_in_a_run(lowers, upper, law, ki, kd):
+    """The run applies the law to the recorded errors: recomputed here from them."""
+    lower = lowers[("mlp", "theta,dtheta,tau")]
+    s = RunSettings(feedback_law=law, feedback_gain=0.8, feedback_ki=ki, feedback_kd=kd)
+    run = run_autonomous(lower, upper, s, seed=4)
+    c = run.calls
+    e = c["reference"] - c["prediction"]
+    ts, cap = 0.02, 1.0 * lower.normalizer.f_std / ki  # windup: one training std
+    integral, deriv, out = np.zeros(18), np.zeros(18), []
+    a = np.exp(-ts * 50.0)
+    for i in range(len(e)):
+        integral = np.clip(integral + ts * e[i], -cap, cap)
+        if law == "pid" and i > 0:
+            deriv = a * deriv + (1 - a) * (e[i] - e[i - 1]) / ts
+        out.append(0.8 * e[i] + ki * integral + kd * deriv)
+    assert_allclose(c["correction"], np.array(out), rtol=1e-10, atol=1e-13)
+    assert np.abs(c["correction"][1:]).max() > 0
+    p_run = run_autonomous(lower, upper, RunSettings(feedback_gain=0.8), seed=4)
+    assert not np.allclose(p_run.theta, run.theta)
+    with pytest.raises(InvalidInput, match="takes no ki/kd"):
+        RunSettings(feedback_ki=1.0)
+
+
 def test_gain_half_is_half_the_unit_gain_correction(lowers, upper):
     """Same trial, gain 0.5 vs 1: the first correction (same state, same prediction) halves."""
     lower = lowers[("mlp", "theta,dtheta,tau")]

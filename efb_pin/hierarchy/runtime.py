@@ -192,7 +192,10 @@ def _run_autonomous(
         )
     timing = settings.timing_for(lower)
     up = ReplayedUpperLayer(recording, lower.upper_channels, timing, stride)
-    fb = ErrorFeedback(up, settings.feedback_mode, settings.feedback_gain, settings.feedback)
+    law = settings.law()
+    scale = None if law.law == "p" else lower.normalizer.f_std[list(lower.upper_channels)]
+    fb = ErrorFeedback(up, settings.feedback_mode, settings.feedback_gain, settings.feedback,
+                       law=law, scale=scale)
     used = list(USED_JOINTS)
 
     T = len(recording)

@@ -40,6 +40,9 @@ _EFFECTS = (("iou_2mm", "ΔIoU 2 mm", "{:+.3f}"), ("angular_mse", "Δangular MSE
 
 def _run_label(run: dict) -> str:
     s = "w/o" if not run["feedback"] else f"w/ {run['reading']} g={run['gain']:g}"
+    if run["feedback"] and run.get("law", "p") != "p":
+        s += f" {run['law'].upper()} ki={run['ki']:g}" + (
+            f" kd={run['kd']:g}" if run["law"] == "pid" else "")
     return s if run.get("timing", "train") == "train" else f"{s} [run {run['timing']}]"
 
 
@@ -76,8 +79,8 @@ def cell_rows(docs: list[dict]) -> list[dict]:
             for w in widths
         }
         if run["feedback"]:
-            base_run = json.dumps({**run, "feedback": False, "reading": "previous", "gain": 1.0},
-                                  sort_keys=True)
+            base_run = json.dumps({"feedback": False, "reading": "previous", "gain": 1.0,
+                                   "timing": run.get("timing", "train")}, sort_keys=True)
             base = groups.get((rk, base_run))
             if base:
                 row["effect"] = {m: paired_effect(base, ds, m) for m in

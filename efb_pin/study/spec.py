@@ -88,12 +88,17 @@ class RunVariant:
         gain: feedback gain g.
         timing: ``"train"`` (the network's own training timing) or a name of
             :data:`~efb_pin.hierarchy.upper_layer.TIMINGS` (the upper layer's timing at run time).
+        law: ``"p"`` (the paper's proportional law, kp = ``gain``), ``"pi"`` or ``"pid"``.
+        ki, kd: integral [1/s] and derivative [s] gains of a PI/PID law.
     """
 
     feedback: bool = True
     reading: str = "previous"
     gain: float = 1.0
     timing: str = "train"
+    law: str = "p"
+    ki: float = 0.0
+    kd: float = 0.0
 
     def __post_init__(self):
         if not isinstance(self.feedback, bool):
@@ -104,15 +109,29 @@ class RunVariant:
         if isinstance(g, bool) or not isinstance(g, (int, float)) or not (g == g) or abs(g) == float("inf"):
             raise InvalidInput(f"run.gain={g!r} must be a finite number")
         object.__setattr__(self, "gain", float(g))
+        from ..hierarchy.error_feedback import FeedbackLaw
+
+        law = FeedbackLaw(self.law, kp=self.gain, ki=self.ki, kd=self.kd)  # validates
+        object.__setattr__(self, "ki", law.ki)
+        object.__setattr__(self, "kd", law.kd)
 
     @property
     def label(self) -> str:
-        """Short label: ``w/o`` or ``w/ previous g=1`` (plus the timing when not the network's)."""
+        """Short label: ``w/o`` or ``w/ previous g=1`` (plus the law and the timing when they
+        are not the paper's / the network's)."""
         s = "w/o" if not self.feedback else f"w/ {self.reading} g={self.gain:g}"
+        if self.feedback and self.law != "p":
+            s += f" {self.law.upper()} ki={self.ki:g}" + (f" kd={self.kd:g}" if self.law == "pid" else "")
         return s if self.timing == "train" else f"{s} [{self.timing}]"
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        """The fields; the law's only when it is not the paper's P, so that P variants keep
+        the keys (and stored evaluations) they had before PI/PID existed."""
+        d = asdict(self)
+        if self.law == "p":
+            for k in ("law", "ki", "kd"):
+                d.pop(k)
+        return d
 
 
 @dataclass(frozen=True)

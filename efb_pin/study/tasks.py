@@ -174,7 +174,8 @@ def run_settings(run: RunVariant):
     if run.timing != "train":
         t = get_timing(run.timing)
         kw = {"horizon": t.horizon, "refresh": t.refresh}
-    return RunSettings(feedback=run.feedback, feedback_mode=run.reading, feedback_gain=run.gain, **kw)
+    return RunSettings(feedback=run.feedback, feedback_mode=run.reading, feedback_gain=run.gain,
+                       feedback_law=run.law, feedback_ki=run.ki, feedback_kd=run.kd, **kw)
 
 
 @dataclass(frozen=True)
