@@ -355,6 +355,14 @@ class RunSettings:
             ``"hold"`` applies each prediction at once.
         angle_noise: Encoder noise std added to measured angles [rad].
         init_noise: Std of the initial-pose perturbation of the used joints [rad].
+        push_force: Faults: a push at the pen tip [N] in the board plane (0: none) ...
+        push_time: ... starting at this time [s] (None: mid-stroke, the middle of the
+            recording's longest inked stretch) ...
+        push_duration: ... for this long [s] ...
+        push_angle: ... along this direction in the board plane [deg] (0 = board x).
+        board_offset: The board moved along its normal [m] (+ toward the pen), against the
+            recording's board.
+        torque_scale: The servos' torque limits scaled by this factor (0.8 = 20 % weaker).
     """
 
     feedback: bool = True
@@ -368,9 +376,22 @@ class RunSettings:
     command: str = "interpolate"
     angle_noise: float = 2e-4
     init_noise: float = 2e-3
+    push_force: float = 0.0
+    push_time: float | None = None
+    push_duration: float = 0.1
+    push_angle: float = 0.0
+    board_offset: float = 0.0
+    torque_scale: float = 1.0
 
     def __post_init__(self):
         check_choice("feedback_mode", self.feedback_mode, READINGS)
+        for name, kw in (("push_force", {"minimum": 0}), ("push_duration", {"minimum": 0}),
+                         ("push_angle", {}), ("board_offset", {}),
+                         ("torque_scale", {"positive": True})):
+            object.__setattr__(self, name, check_number(getattr(self, name), name, **kw))
+        if self.push_time is not None:
+            object.__setattr__(self, "push_time", check_number(self.push_time, "push_time [s]",
+                                                                minimum=0))
         check_choice("command", self.command, COMMAND_MODES)
         object.__setattr__(self, "feedback_gain", check_number(self.feedback_gain, "feedback_gain"))
         for name in ("feedback_ki", "feedback_kd"):

@@ -809,3 +809,46 @@ def test_trained_mlp_writes_its_own_character(tmp_path, monkeypatch):
     assert own["iou_4mm"] > 2 * other["iou_4mm"]
     assert own["distance_mm"] < other["distance_mm"]
     assert own["angular_mse"] < 1e-3
+
+
+# ----------------------------------------------------------------------------- faults
+
+
+def test_a_push_changes_the_run_only_from_its_start(lowers, upper):
+    lower = lowers[("mlp", "theta,dtheta,tau")]
+    base = run_autonomous(lower, upper, RunSettings(), seed=9)
+    pushed = run_autonomous(lower, upper, RunSettings(push_force=5.0, push_time=0.2,
+                                                      push_duration=0.1), seed=9)
+    k0 = 100  # 0.2 s at 2 ms: the push acts from the plant step of tick 100 on
+    assert_array_equal(pushed.theta[: k0 + 1], base.theta[: k0 + 1])
+    dev = np.abs(pushed.pen_xy - base.pen_xy).max(axis=1)
+    assert dev[k0 + 25] > 1e-4  # 5 N for 50 ms moves the pen by more than 0.1 mm
+    assert pushed.extra["push_window_s"] == pytest.approx([0.2, 0.3])
+    assert base.extra["push_window_s"] is None
+
+
+def test_board_offset_and_weaker_servos_reach_the_plant():
+    from efb_pin.dynamics import Whiteboard, load_crane_x7
+    from efb_pin.hierarchy.runtime import _faulty_plant
+
+    board, robot = Whiteboard(), load_crane_x7()
+    b2, r2 = _faulty_plant(board, robot, RunSettings(board_offset=0.002, torque_scale=0.8))
+    assert_allclose(np.asarray(b2.origin) - np.asarray(board.origin),
+                    0.002 * np.asarray(board.normal), atol=1e-15)
+    assert_allclose(r2.torque_limit, 0.8 * robot.torque_limit)
+    assert _faulty_plant(board, robot, RunSettings()) == (board, robot)
+    with pytest.raises(InvalidInput, match="torque_scale"):
+        RunSettings(torque_scale=0.0)
+
+
+def test_recovery_time_against_a_hand_made_path():
+    from efb_pin.evaluation.metrics import recovery_time
+
+    path = np.stack([np.linspace(0, 0.05, 501), np.zeros(501)], axis=1)  # a 5 cm line
+    pen = np.zeros((100, 2))
+    pen[:, 0] = 0.02
+    pen[:, 1] = np.where(np.arange(100) < 60, 0.004, 0.0005)  # 4 mm off until sample 60
+    assert recovery_time(pen, path, t_end=40 * 0.002, dt=0.002) == pytest.approx(20 * 0.002)
+    assert recovery_time(pen, path, t_end=70 * 0.002, dt=0.002) == 0.0
+    pen[:, 1] = 0.004
+    assert recovery_time(pen, path, t_end=0.0, dt=0.002) is None

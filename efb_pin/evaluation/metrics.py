@@ -24,6 +24,7 @@ from ..operator.characters import resample_polyline
 from .drawing import DEFAULT_PX_PER_M, Polylines, _segments, as_drawing
 
 __all__ = [
+    "recovery_time",
     "METRICS",
     "METRIC_COLUMNS",
     "angular_error_mse",
@@ -147,6 +148,23 @@ METRIC_COLUMNS: tuple[tuple[str, str, str], ...] = (
     ("angular_mse", "angular MSE [rad²]", "{:.2e}"),
 )
 METRICS = tuple(key for key, _, _ in METRIC_COLUMNS)
+
+
+def recovery_time(pen_xy: np.ndarray, path_xy: np.ndarray, t_end: float, dt: float,
+                  within: float = 1e-3) -> float | None:
+    """How long after ``t_end`` [s] (the end of a push) the pen tip ``pen_xy`` (T, 2) [m]
+    first comes back within ``within`` [m] of the upper layer's path ``path_xy`` (n, 2) [m]
+    (its inked samples): seconds, 0 if it never left, None if it never came back."""
+    pen = np.asarray(pen_xy, dtype=np.float64)
+    path = np.asarray(path_xy, dtype=np.float64)
+    if path.ndim != 2 or path.shape[1] != 2 or not len(path):
+        raise InvalidInput(f"path_xy must be a non-empty (n, 2) array, got {path.shape}")
+    k0 = int(round(t_end / dt))
+    after = pen[k0:]
+    for k, p in enumerate(after):  # nearest path point per sample, stop at the first hit
+        if np.min(np.sum((path - p) ** 2, axis=1)) <= within**2:
+            return k * dt
+    return None
 
 
 def summarize(trials: list[dict]) -> dict:

@@ -86,7 +86,19 @@ def trial_metrics(run: AutonomousRun, recording: Demonstration, lower=None) -> d
         "correction_share_above_20hz": spectrum["share_above_20hz"],
         "correction_lag1_autocorr": spectrum["lag1_autocorr"],
         "correction_rms": spectrum["rms"],
+        "recovery_s": _recovery(run, recording),
     }
+
+
+def _recovery(run, recording) -> float | None:
+    """Seconds from the end of a push until the pen is back within 1 mm of the upper
+    layer's inked path (None without a push, or if it never came back)."""
+    from .metrics import recovery_time
+
+    window = (getattr(run, "extra", None) or {}).get("push_window_s")
+    if not window or not np.any(recording.ink):
+        return None
+    return recovery_time(run.pen_xy, recording.pen_xy[recording.ink], window[1], recording.dt)
 
 
 def _full_length(theta: np.ndarray, n: int) -> np.ndarray:

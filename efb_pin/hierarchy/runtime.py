@@ -182,6 +182,7 @@ def _run_autonomous(
     if board is None:
         b = recording.meta.get("board")
         board = Whiteboard.from_dict(b) if b else Whiteboard()
+    board, robot = _faulty_plant(board, robot, settings)
     gains = gains or _recorded_gains(recording)
     substeps = substeps or int(recording.meta.get("substeps", 2))
     stride = lower.recipe.stride if lower.recipe is not None else 10
@@ -207,6 +208,9 @@ def _run_autonomous(
     rec = Recorder(("follower",), partners=True, nv=robot.nv)
     episode = follower_episode(robot, board, partner, gains, q0=q0, seed=int(rng.integers(2**31)),
                                substeps=substeps, angle_noise=settings.angle_noise, recorder=rec)
+    push = _push(recording, robot, board, settings)
+    if push is not None:
+        episode.hand = push
     lower.reset()
     fb.reset()
     diverged = None
@@ -224,4 +228,65 @@ def _run_autonomous(
         tau=rec.rows("follower/tau"), command=command, pen_xy=xy, ink=ink,
         calls={key: np.array(v) for key, v in partner.calls.items()},
         settings=settings, seed=int(seed), timing=timing, diverged=diverged, length=T,
+        extra={"push_window_s": list(push.window) if push is not None else None},
     )
+
+
+def _faulty_plant(board: Whiteboard, robot: RobotModel, settings: RunSettings):
+    """The board and robot of a run with the settings' faults: the board moved along its
+    normal by ``board_offset``, the torque limits scaled by ``torque_scale``."""
+    import dataclasses
+
+    if settings.board_offset:
+        d = board.to_dict()
+        d["origin"] = (np.asarray(board.origin) + settings.board_offset * np.asarray(board.normal)).tolist()
+        board = Whiteboard.from_dict(d)
+    if settings.torque_scale != 1.0:
+        robot = dataclasses.replace(robot, torque_limit=robot.torque_limit * settings.torque_scale)
+    return board, robot
+
+
+def longest_ink_middle(recording: Demonstration) -> float:
+    """The middle of the recording's longest stretch of ink [s] (where "mid-stroke" is)."""
+    ink = np.asarray(recording.ink, dtype=bool)
+    best, best_len, start = 0, 0, None
+    for k, v in enumerate(np.append(ink, False)):
+        if v and start is None:
+            start = k
+        elif not v and start is not None:
+            if k - start > best_len:
+                best, best_len = start, k - start
+            start = None
+    return (best + best_len / 2) * recording.dt
+
+
+class _Push:
+    """A constant force at the pen tip over a time window, as joint torques Jᵀ F (the
+    episode's external torque on the follower)."""
+
+    def __init__(self, robot: RobotModel, force: np.ndarray, k0: int, k1: int, dt: float):
+        from ..dynamics.kinematics import pen_jacobian
+
+        self._jac = pen_jacobian
+        self.robot, self.force, self.k0, self.k1 = robot, force, k0, k1
+        self.window = (k0 * dt, k1 * dt)
+        self._data = robot.model.createData()
+
+    def __call__(self, k: int, arms) -> tuple:
+        if not self.k0 <= k < self.k1:
+            return (None,)
+        q = arms[0].plant.q
+        return (self._jac(self.robot, q, self._data)[:3].T @ self.force,)
+
+
+def _push(recording: Demonstration, robot: RobotModel, board: Whiteboard, settings: RunSettings):
+    if settings.push_force == 0:
+        return None
+    t0 = settings.push_time if settings.push_time is not None else longest_ink_middle(recording)
+    a = np.deg2rad(settings.push_angle)
+    axis_x = np.asarray(board.axis_x, dtype=float)
+    axis_y = np.cross(np.asarray(board.normal, dtype=float), axis_x)
+    force = settings.push_force * (np.cos(a) * axis_x + np.sin(a) * axis_y)
+    k0 = int(round(t0 / recording.dt))
+    k1 = k0 + max(1, int(round(settings.push_duration / recording.dt)))
+    return _Push(robot, force, k0, k1, recording.dt)

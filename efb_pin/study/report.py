@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from .._io import write_text_atomic
+from .spec import _FAULT_DEFAULTS, _fault_labels
 from .stats import paired_effect, pooled
 
 __all__ = ["cell_rows", "tables_from_results", "write_study_outputs"]
@@ -43,6 +44,7 @@ def _run_label(run: dict) -> str:
     if run["feedback"] and run.get("law", "p") != "p":
         s += f" {run['law'].upper()} ki={run['ki']:g}" + (
             f" kd={run['kd']:g}" if run["law"] == "pid" else "")
+    s += "".join(f" {lab}" for lab in _fault_labels(run))
     return s if run.get("timing", "train") == "train" else f"{s} [run {run['timing']}]"
 
 
@@ -79,8 +81,11 @@ def cell_rows(docs: list[dict]) -> list[dict]:
             for w in widths
         }
         if run["feedback"]:
+            # the baseline: no feedback, same run timing and the same faults
+            faults = {k: run[k] for k in _FAULT_DEFAULTS if k in run}
             base_run = json.dumps({"feedback": False, "reading": "previous", "gain": 1.0,
-                                   "timing": run.get("timing", "train")}, sort_keys=True)
+                                   "timing": run.get("timing", "train"), **faults},
+                                  sort_keys=True)
             base = groups.get((rk, base_run))
             if base:
                 row["effect"] = {m: paired_effect(base, ds, m) for m in

@@ -78,6 +78,24 @@ def _list(name: str, v, choices=None, kind=str) -> tuple:
     return tuple(out)
 
 
+_FAULT_DEFAULTS = {"noise_scale": 1.0, "push_force": 0.0, "push_duration": 0.1,
+                   "board_offset": 0.0, "torque_scale": 1.0}
+
+
+def _fault_labels(run: dict) -> list[str]:
+    """Short labels of a run's faults (for tables), e.g. ``push 5 N``, ``noise ×10``."""
+    out = []
+    if run.get("push_force", 0.0):
+        out.append(f"push {run['push_force']:g} N/{1000 * run.get('push_duration', 0.1):g} ms")
+    if run.get("noise_scale", 1.0) != 1.0:
+        out.append(f"noise ×{run['noise_scale']:g}")
+    if run.get("board_offset", 0.0):
+        out.append(f"board {1000 * run['board_offset']:+g} mm")
+    if run.get("torque_scale", 1.0) != 1.0:
+        out.append(f"torque ×{run['torque_scale']:g}")
+    return out
+
+
 @dataclass(frozen=True)
 class RunVariant:
     """One way of running a trained lower layer (a column of a table).
@@ -90,6 +108,10 @@ class RunVariant:
             :data:`~efb_pin.hierarchy.upper_layer.TIMINGS` (the upper layer's timing at run time).
         law: ``"p"`` (the paper's proportional law, kp = ``gain``), ``"pi"`` or ``"pid"``.
         ki, kd: integral [1/s] and derivative [s] gains of a PI/PID law.
+        noise_scale: encoder noise × this (1: the default 2e-4 rad).
+        push_force, push_duration: a push at the pen tip [N] for [s], mid-stroke.
+        board_offset: the board moved along its normal [m] (+ toward the pen).
+        torque_scale: the servos' torque limits × this.
     """
 
     feedback: bool = True
@@ -99,6 +121,11 @@ class RunVariant:
     law: str = "p"
     ki: float = 0.0
     kd: float = 0.0
+    noise_scale: float = 1.0
+    push_force: float = 0.0
+    push_duration: float = 0.1
+    board_offset: float = 0.0
+    torque_scale: float = 1.0
 
     def __post_init__(self):
         if not isinstance(self.feedback, bool):
@@ -114,6 +141,17 @@ class RunVariant:
         law = FeedbackLaw(self.law, kp=self.gain, ki=self.ki, kd=self.kd)  # validates
         object.__setattr__(self, "ki", law.ki)
         object.__setattr__(self, "kd", law.kd)
+        for name in ("noise_scale", "push_force", "push_duration", "board_offset", "torque_scale"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or v != v or abs(v) == float("inf"):
+                raise InvalidInput(f"run.{name}={v!r} must be a finite number")
+            object.__setattr__(self, name, float(v))
+        if self.noise_scale < 0 or self.push_force < 0 or self.push_duration < 0 or self.torque_scale <= 0:
+            raise InvalidInput(
+                f"run: noise_scale={self.noise_scale}, push_force={self.push_force} and "
+                f"push_duration={self.push_duration} must be >= 0, torque_scale="
+                f"{self.torque_scale} > 0"
+            )
 
     @property
     def label(self) -> str:
@@ -122,6 +160,7 @@ class RunVariant:
         s = "w/o" if not self.feedback else f"w/ {self.reading} g={self.gain:g}"
         if self.feedback and self.law != "p":
             s += f" {self.law.upper()} ki={self.ki:g}" + (f" kd={self.kd:g}" if self.law == "pid" else "")
+        s += "".join(f" {lab}" for lab in _fault_labels(asdict(self)))
         return s if self.timing == "train" else f"{s} [{self.timing}]"
 
     def to_dict(self) -> dict:
@@ -130,6 +169,9 @@ class RunVariant:
         d = asdict(self)
         if self.law == "p":
             for k in ("law", "ki", "kd"):
+                d.pop(k)
+        for k, default in _FAULT_DEFAULTS.items():  # likewise the faults, when there are none
+            if d[k] == default:
                 d.pop(k)
         return d
 

@@ -175,7 +175,10 @@ def run_settings(run: RunVariant):
         t = get_timing(run.timing)
         kw = {"horizon": t.horizon, "refresh": t.refresh}
     return RunSettings(feedback=run.feedback, feedback_mode=run.reading, feedback_gain=run.gain,
-                       feedback_law=run.law, feedback_ki=run.ki, feedback_kd=run.kd, **kw)
+                       feedback_law=run.law, feedback_ki=run.ki, feedback_kd=run.kd,
+                       angle_noise=RunSettings().angle_noise * run.noise_scale,
+                       push_force=run.push_force, push_duration=run.push_duration,
+                       board_offset=run.board_offset, torque_scale=run.torque_scale, **kw)
 
 
 @dataclass(frozen=True)
