@@ -156,6 +156,10 @@ def _feedback_of(doc: dict) -> bool | None:
     r = _run(doc)
     if r.get("timing", "train") != "train":
         return None
+    # another law or a fault makes it a study beyond the paper's comparison
+    if any(k in r for k in ("law", "ki", "kd", "noise_scale", "push_force", "push_duration",
+                            "board_offset", "torque_scale")):
+        return None
     if r.get("feedback") is False:
         return False
     if r.get("feedback") is True and r.get("reading", "previous") == RUN_WITH["reading"]:

@@ -26,6 +26,7 @@ import numpy as np
 
 from .._io import write_text_atomic
 from .spec import _FAULT_DEFAULTS, _fault_labels
+from .beyond import extra_tables
 from .stats import paired_effect, pooled
 
 __all__ = ["cell_rows", "tables_from_results", "write_study_outputs"]
@@ -80,6 +81,13 @@ def cell_rows(docs: list[dict]) -> list[dict]:
             w: float(np.mean([t["iou_by_width_mm"][w] for d in ds for t in d["trials"]]))
             for w in widths
         }
+        shares = [t.get("correction_share_above_20hz") for d in ds for t in d["trials"]]
+        if run["feedback"] and shares and all(v is not None for v in shares):
+            row["loop"] = {
+                "share": float(np.mean(shares)),
+                "lag1": float(np.mean([t["correction_lag1_autocorr"] for d in ds for t in d["trials"]])),
+                "rms": float(np.mean([t["correction_rms"] for d in ds for t in d["trials"]])),
+            }
         if run["feedback"]:
             # the baseline: no feedback, same run timing and the same faults
             faults = {k: run[k] for k in _FAULT_DEFAULTS if k in run}
@@ -159,6 +167,21 @@ def part_tables(name: str, docs: list[dict]) -> list[tuple[str, str, list[list[s
         eh = head + ["ΔIoU 2 mm [95 % CI]", "IoU helped", "Δangular MSE [95 % CI]", "angle helped"]
         tables.append((f"{name}: feedback effect (with − without, paired), cluster-bootstrap 95 % CI",
                        _markdown(eh, eff_rows), eff_csv))
+    loop_rows, loop_csv = [], [["network", "content", "train_timing", "character", "run",
+                                "share_above_20hz", "lag1_autocorr", "rms_z"]]
+    for r in rows:
+        if not r["run"]["feedback"] or r.get("loop") is None:
+            continue
+        lp = r["loop"]
+        lead = [r["network"]] + ([f"[{r['content'].replace(',', ', ')}]"] if vary_content else []) + (
+            [r["train_timing"]] if vary_timing else []) + [r["character"], r["label"]]
+        loop_rows.append(lead + [f"{lp['share']:.3f}", f"{lp['lag1']:+.2f}", f"{lp['rms']:.3f}"])
+        loop_csv.append([r["network"], r["content"], r["train_timing"], r["character"], r["label"],
+                         lp["share"], lp["lag1"], lp["rms"]])
+    if loop_rows:
+        lh = head + ["power above 20 Hz", "lag-1 autocorr.", "rms [z]"]
+        tables.append((f"{name}: the feedback loop — the correction's spectrum (mean over trials)",
+                       _markdown(lh, loop_rows), loop_csv))
     return tables
 
 
@@ -173,8 +196,14 @@ def tables_from_results(results_dir: str | Path) -> dict[str, list[tuple[str, st
     out = {}
     for name in names:
         doc = json.loads((results_dir / f"{name}.json").read_text())
-        out[name] = part_tables(name, doc["evaluations"])
+        out[name] = part_tables(name, doc["evaluations"]) + extra_tables(
+            name, doc["evaluations"], doc.get("novelty") or {})
     return out
+
+
+def _slug(title: str) -> str:
+    words = title.split(":", 1)[-1].lower()
+    return "_".join("".join(ch if ch.isalnum() else " " for ch in words).split()[:3])
 
 
 def _versions() -> dict:
@@ -206,6 +235,9 @@ def write_study_outputs(out: Path, plan, docs: dict, timings: dict, missing=()) 
     res_dir, tab_dir, fig_dir = out / "results", out / "tables", out / "figures"
     for d in (res_dir, tab_dir, fig_dir):
         d.mkdir(parents=True, exist_ok=True)
+    from .beyond import novelty_by_char
+
+    novelty = novelty_by_char(plan)  # only parts with ten or more characters
     parts = {}
     for name, evs in plan.parts.items():
         # wall times differ from run to run: they go to timings.json, not into the results
@@ -214,7 +246,8 @@ def write_study_outputs(out: Path, plan, docs: dict, timings: dict, missing=()) 
         parts[name] = part_docs
         write_text_atomic(res_dir / f"{name}.json", json.dumps(
             {"format": "efb_pin.study.part", "part": name, "study": plan.spec.name,
-             "training_version": TRAINING_VERSION, "evaluations": part_docs},
+             "training_version": TRAINING_VERSION, "novelty": novelty.get(name, {}),
+             "evaluations": part_docs},
             indent=1, allow_nan=False) + "\n", overwrite=True)
     write_text_atomic(res_dir / "spec.json", json.dumps(plan.spec.to_dict(), indent=1) + "\n",
                       overwrite=True)
@@ -238,6 +271,9 @@ def write_study_outputs(out: Path, plan, docs: dict, timings: dict, missing=()) 
     from .html import write_report_html
 
     figures = [p for p in write_figures(fig_dir, parts, cache_dir()) if p.suffix == ".png"]
+    from .beyond import extra_figures
+
+    figures += extra_figures(parts, cache_dir(), fig_dir, novelty)
     if missing:
         all_tables.append(("not yet run", "| evaluation |\n|---|\n" + "\n".join(
             f"| {m} |" for m in missing)))

@@ -1,0 +1,380 @@
+"""What the studies beyond the paper add to a report: a gain sweep of the feedback law, the
+whole alphabet (with how far each character lies from the training data), and faults.
+
+Each builder looks at a part's evaluations and draws only when the part holds that kind of
+study (P gains at three or more values; ten or more characters; pushes at the pen tip), so
+the paper's own study is unaffected.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .figures import (
+    FONT,
+    INK_RGB,
+    REFERENCE_RGB,
+    _colour,
+    _figure,
+    _load_traces,
+    _note,
+    _ordered,
+    _row_canvas,
+    _panel_image,
+    _save,
+    _style,
+    _xy_ink,
+)
+from .spec import _FAULT_DEFAULTS
+from .stats import paired_effect
+
+__all__ = ["extra_figures", "extra_tables", "novelty", "novelty_by_char"]
+
+_EXTRA_KEYS = ("law", "ki", "kd", *_FAULT_DEFAULTS)
+
+
+def _plain(run: dict) -> bool:
+    """The paper's P law (any gain), no faults, the network's own timing."""
+    return run.get("timing", "train") == "train" and not any(k in run for k in _EXTRA_KEYS)
+
+
+def _mean(docs: list[dict], metric: str) -> float | None:
+    vals = [t.get(metric) for d in docs for t in d["trials"]]
+    vals = [v for v in vals if v is not None]
+    return float(np.mean(vals)) if vals else None
+
+
+# ----------------------------------------------------------------------------- novelty
+
+
+def novelty(recording, train_demos, normalizer, stride: int = 10) -> float:
+    """How far a recording's states lie from the training data: the mean, over the
+    recording's network steps, of the distance from its follower state (18 channels,
+    z-scored with the lower layer's training statistics) to the nearest training state
+    (every network step of every training demonstration) [z-units]."""
+    from ..state import arm_state
+
+    z = normalizer.normalize_f(arm_state(recording.follower)[::stride])
+    ref = np.concatenate([normalizer.normalize_f(arm_state(d.follower)[::stride])
+                          for d in train_demos])
+    d2 = (np.sum(z**2, axis=1)[:, None] + np.sum(ref**2, axis=1)[None, :] - 2.0 * z @ ref.T)
+    return float(np.mean(np.sqrt(np.maximum(d2.min(axis=1), 0.0))))
+
+
+# ----------------------------------------------------------------------------- gain sweep
+
+
+def _gain_sweep(name: str, docs: list[dict]):
+    p_docs = [d for d in docs if _plain(d["run"]) and d["run"].get("reading", "previous") == "previous"]
+    gains = sorted({0.0 if not d["run"]["feedback"] else d["run"]["gain"] for d in p_docs})
+    if len(gains) < 3:
+        return None
+    other = [d for d in docs if d["run"]["feedback"] and d["run"].get("law", "p") != "p"
+             and not any(k in d["run"] for k in _FAULT_DEFAULTS)]
+    nets = _ordered(d["training"]["network"] for d in docs)
+    chars = _ordered(d["character"] for d in docs)
+    fig = _figure(3.2 * len(chars), 5.0)
+    axes = fig.subplots(2, len(chars), squeeze=False)
+    info: dict = {"part": name, "gains": gains, "points": {}, "diverged": {}}
+    for j, c in enumerate(chars):
+        for i, (metric, ylabel) in enumerate((("iou_2mm", "IoU 2 mm [-]"),
+                                              ("angular_mse", "angular MSE [rad²]"))):
+            ax = axes[i][j]
+            _style(ax, "both")
+            for n in nets:
+                xs, ys = [], []
+                for g in gains:
+                    sel = [d for d in p_docs if d["character"] == c and d["training"]["network"] == n
+                           and (0.0 if not d["run"]["feedback"] else d["run"]["gain"]) == g]
+                    m = _mean(sel, metric) if sel else None
+                    n_div = sum(1 for d in sel for t in d["trials"] if t.get("diverged"))
+                    if n_div:
+                        info["diverged"][f"{n} '{c}' g={g:g}"] = n_div
+                        ax.annotate(f"{n_div} div.", (g, m or 0), fontsize=FONT - 2, color="#b00")
+                    if m is not None:
+                        xs.append(g)
+                        ys.append(m)
+                        info["points"][f"{n} '{c}' {metric} g={g:g}"] = m
+                ax.plot(xs, ys, marker="o", markersize=3, color=_colour(n, nets),
+                        label=f"{n.upper()} P")
+                for d in [d for d in other if d["character"] == c and d["training"]["network"] == n]:
+                    m = _mean([d], metric)
+                    if m is None:
+                        continue
+                    mk = "s" if d["run"]["law"] == "pi" else "^"
+                    lab = f"{d['run']['law'].upper()} ki={d['run']['ki']:g}" + (
+                        f" kd={d['run']['kd']:g}" if d["run"]["law"] == "pid" else "")
+                    ax.plot([d["run"]["gain"]], [m], marker=mk, linestyle="none",
+                            color=_colour(n, nets), markerfacecolor="white",
+                            label=f"{n.upper()} {lab}")
+                    info["points"][f"{n} '{c}' {metric} {lab} kp={d['run']['gain']:g}"] = m
+            if i == 0:
+                ax.set_title(f"'{c}'", fontsize=FONT + 1)
+            else:
+                ax.set_xlabel("feedback gain kp [-] (0 = without feedback)", fontsize=FONT)
+                ax.ticklabel_format(axis="y", style="sci", scilimits=(-2, 3))
+            if j == 0:
+                ax.set_ylabel(ylabel, fontsize=FONT)
+    handles, labels = axes[0][0].get_legend_handles_labels()
+    uniq = dict(zip(labels, handles))
+    fig.legend(uniq.values(), uniq.keys(), loc="outside lower center", ncol=4,
+               fontsize=FONT - 1, frameon=False)
+    return fig, info
+
+
+# ----------------------------------------------------------------------------- alphabet
+
+
+def _alphabet(name: str, docs: list[dict], store: Path | None, novelty_of: dict):
+    """``(tables, figures)`` of an alphabet part (figures only with a ``store``)."""
+    plain = [d for d in docs if _plain(d["run"])]
+    chars = _ordered(d["character"] for d in plain)
+    if len(chars) < 10:
+        return [], []
+    without = [d for d in plain if not d["run"]["feedback"]]
+    with_ = [d for d in plain if d["run"]["feedback"] and d["run"]["gain"] == 1.0
+             and d["run"].get("reading", "previous") == "previous"]
+    rows, effects = [], {}
+    for c in chars:
+        w0 = [d for d in without if d["character"] == c]
+        w1 = [d for d in with_ if d["character"] == c]
+        e = paired_effect(w0, w1, "iou_2mm")
+        ea = paired_effect(w0, w1, "angular_mse")
+        effects[c] = e
+        rows.append((c, _mean(w0, "iou_2mm"), _mean(w1, "iou_2mm"), _mean(w0, "iou_4mm"),
+                     _mean(w1, "iou_4mm"), _mean(w0, "distance_mm"), _mean(w1, "distance_mm"),
+                     _mean(w0, "angular_mse"), _mean(w1, "angular_mse"), e, ea,
+                     novelty_of.get(c)))
+
+    def f(v, fmt):
+        return "—" if v is None else fmt.format(v)
+
+    md = ["| char | IoU 2 mm w/o → w/ | IoU 4 mm w/o → w/ | distance [mm] w/o → w/ | "
+          "angular MSE w/o → w/ | ΔIoU 2 mm [95 % CI] | helped | Δangular MSE | novelty [z] |",
+          "|---|---|---|---|---|---|---|---|---|"]
+    csv_rows = [["character", "iou_2mm_without", "iou_2mm_with", "iou_4mm_without", "iou_4mm_with",
+                 "distance_mm_without", "distance_mm_with", "angular_mse_without",
+                 "angular_mse_with", "d_iou_2mm", "ci_lo", "ci_hi", "helped", "pairs",
+                 "d_angular_mse", "novelty"]]
+    for (c, i0, i1, j0, j1, d0, d1, a0, a1, e, ea, nov) in rows:
+        ci = ("—" if e["mean"] is None else
+              f"{e['mean']:+.3f} [{e['ci95'][0]:+.3f}, {e['ci95'][1]:+.3f}]")
+        md.append(f"| {c} | {f(i0, '{:.3f}')} → {f(i1, '{:.3f}')} | {f(j0, '{:.3f}')} → "
+                  f"{f(j1, '{:.3f}')} | {f(d0, '{:.2f}')} → {f(d1, '{:.2f}')} | "
+                  f"{f(a0, '{:.2e}')} → {f(a1, '{:.2e}')} | {ci} | {e['helped']} of {e['pairs']} | "
+                  f"{f(ea['mean'], '{:+.2e}')} | {f(nov, '{:.2f}')} |")
+        csv_rows.append([c, i0, i1, j0, j1, d0, d1, a0, a1, e["mean"], e["ci95"][0], e["ci95"][1],
+                         e["helped"], e["pairs"], ea["mean"], nov])
+    tables = [(f"{name}: every character, without → with feedback (pooled over seeds and trials)",
+               "\n".join(md), csv_rows)]
+    figs = []
+    if store is None:
+        return tables, figs
+
+    # the drawings: each character's first seed, without and with feedback
+    cols = 6
+    nrow = int(np.ceil(len(chars) / cols))
+    fig = _figure(1.0 + 2.0 * cols, 0.4 + 1.1 * nrow)
+    axes = fig.subplots(nrow, 2 * cols, squeeze=False)
+    for ax in axes.flat:
+        ax.set_axis_off()
+    drawn = 0
+    for idx, c in enumerate(chars):
+        r, col = divmod(idx, cols)
+        pick = []
+        for grp in (without, with_):
+            cand = sorted((d for d in grp if d["character"] == c),
+                          key=lambda d: (d["training"]["seed"], d["recording"]))
+            pick.append(cand[0] if cand else None)
+        loaded = []
+        for d in pick:
+            arrays, _ = _load_traces(store, d) if d else (None, "")
+            loaded.append((d, _xy_ink(arrays, "upper_") if arrays else None,
+                           _xy_ink(arrays, "") if arrays else None))
+        good = [x for x in loaded if x[1] is not None and x[2] is not None]
+        canvas = _row_canvas([x[1] for x in good], [x[2] for x in good])[0] if good else None
+        for k, (d, ref, out) in enumerate(loaded):
+            ax = axes[r][2 * col + k]
+            if canvas is None or ref is None or out is None:
+                _note(ax, "—")
+                continue
+            ax.imshow(_panel_image(canvas, ref, out), interpolation="antialiased")
+            ax.set_axis_off()
+            v = d["trials"][0].get("iou_2mm")
+            ax.set_title(f"'{c}' {'w/' if k else 'w/o'} {'' if v is None else f'{v:.2f}'}",
+                         fontsize=FONT - 2)
+            drawn += 1
+    figs.append(("alphabet_drawings", fig, {"panels": drawn}))
+
+    # the feedback effect, sorted
+    order = sorted((c for c in chars if effects[c]["mean"] is not None), key=lambda c: effects[c]["mean"])
+    fig = _figure(max(6.0, 0.22 * len(order) + 1.5), 3.2)
+    ax = fig.add_subplot()
+    _style(ax)
+    m = np.array([effects[c]["mean"] for c in order])
+    lo = np.array([effects[c]["ci95"][0] for c in order])
+    hi = np.array([effects[c]["ci95"][1] for c in order])
+    ax.bar(range(len(order)), m, color=[INK_RGB if v > 0 else REFERENCE_RGB for v in m],
+           yerr=[m - lo, hi - m], capsize=2, error_kw={"elinewidth": 0.7})
+    ax.axhline(0, color="#333", linewidth=0.7)
+    ax.set_xticks(range(len(order)), [f"{c}" for c in order], fontsize=FONT - 1)
+    ax.set_ylabel("ΔIoU 2 mm (with − without)", fontsize=FONT)
+    ax.set_xlabel("character (sorted by the feedback effect; bars: 95 % cluster-bootstrap CI)",
+                  fontsize=FONT)
+    figs.append(("alphabet_effect", fig, {"order": order}))
+
+    # why: the effect and the result without feedback against the novelty
+    pts = [(novelty_of[c], effects[c]["mean"], _mean([d for d in without if d["character"] == c], "iou_2mm"), c)
+           for c in chars if novelty_of.get(c) is not None and effects[c]["mean"] is not None]
+    if pts:
+        fig = _figure(8.0, 3.2)
+        axs = fig.subplots(1, 2)
+        for ax, (k, ylabel) in zip(axs, ((2, "IoU 2 mm without feedback"),
+                                         (1, "ΔIoU 2 mm (with − without)"))):
+            _style(ax, "both")
+            xs = np.array([p[0] for p in pts])
+            ys = np.array([p[k] for p in pts], dtype=float)
+            ax.scatter(xs, ys, s=12, color=INK_RGB)
+            for p in pts:
+                ax.annotate(p[3], (p[0], p[k]), fontsize=FONT - 2, xytext=(2, 2),
+                            textcoords="offset points")
+            if len(xs) > 2:
+                r = float(np.corrcoef(xs, ys)[0, 1])
+                ax.set_title(f"Pearson r = {r:+.2f}", fontsize=FONT)
+            ax.set_xlabel("novelty: mean distance to the nearest training state [z]",
+                          fontsize=FONT)
+            ax.set_ylabel(ylabel, fontsize=FONT)
+        figs.append(("alphabet_novelty", fig, {"n": len(pts)}))
+    return tables, figs
+
+
+# ----------------------------------------------------------------------------- faults
+
+
+def _pushes(name: str, docs: list[dict], store: Path):
+    pushed = [d for d in docs if d["run"].get("push_force")]
+    if not pushed:
+        return None
+    force = max(d["run"]["push_force"] for d in pushed)
+    pushed = [d for d in pushed if d["run"]["push_force"] == force]
+    nets = _ordered(d["training"]["network"] for d in pushed)
+    chars = _ordered(d["character"] for d in pushed)
+    c = "4" if "4" in chars else chars[0]
+    fig = _figure(2.4 * 2 * len(nets) + 0.6, 2.8)
+    axes = fig.subplots(1, 2 * len(nets), squeeze=False)[0]
+    info: dict = {"force": force, "character": c, "panels": []}
+    for i, n in enumerate(nets):
+        for k, fb in enumerate((False, True)):
+            ax = axes[2 * i + k]
+            cand = sorted((d for d in pushed if d["training"]["network"] == n and d["character"] == c
+                           and d["run"]["feedback"] == fb),
+                          key=lambda d: (d["training"]["seed"], d["recording"]))
+            arrays = _load_traces(store, cand[0])[0] if cand else None
+            ref = _xy_ink(arrays, "upper_") if arrays else None
+            out = _xy_ink(arrays, "") if arrays else None
+            if ref is None or out is None:
+                _note(ax, "—")
+                continue
+            canvas = _row_canvas([ref], [out])[0]
+            ax.imshow(_panel_image(canvas, ref, out), interpolation="antialiased")
+            ax.set_axis_off()
+            t = cand[0]["trials"][0]
+            rec = t.get("recovery_s")
+            ax.set_title(f"{n.upper()} {'w/' if fb else 'w/o'} feedback\nIoU {t['iou_2mm']:.2f}, "
+                         f"back within 1 mm {'never' if rec is None else f'after {1000 * rec:.0f} ms'}",
+                         fontsize=FONT - 1)
+            info["panels"].append(f"{n} {fb}")
+    fig.suptitle(f"'{c}' pushed at the pen tip: {force:g} N for "
+                 f"{1000 * pushed[0]['run'].get('push_duration', 0.1):g} ms, mid-stroke",
+                 fontsize=FONT + 1)
+    return fig, info
+
+
+def _recovery_table(name: str, docs: list[dict]):
+    pushed = [d for d in docs if d["run"].get("push_force")]
+    if not pushed:
+        return None
+    groups: dict = {}
+    for d in pushed:
+        k = (d["training"]["network"], d["character"], d["run"]["push_force"], d["run"]["feedback"])
+        groups.setdefault(k, []).append(d)
+    md = ["| network | char | push | feedback | back within 1 mm after [ms] | never back |",
+          "|---|---|---|---|---|---|"]
+    rows = [["network", "character", "push_N", "feedback", "recovery_ms_mean", "recovery_ms_std",
+             "n_never", "n"]]
+    for (n, c, f, fb), ds in sorted(groups.items(), key=lambda kv: (kv[0][0] != "mlp", *kv[0][1:])):
+        vals = [t.get("recovery_s") for d in ds for t in d["trials"]]
+        ok = [1000 * v for v in vals if v is not None]
+        never = sum(v is None for v in vals)
+        cell = "—" if not ok else f"{np.mean(ok):.0f} ± {np.std(ok):.0f}"
+        md.append(f"| {n} | {c} | {f:g} N | {'w/' if fb else 'w/o'} | {cell} | {never} of {len(vals)} |")
+        rows.append([n, c, f, fb, np.mean(ok) if ok else None, np.std(ok) if ok else None,
+                     never, len(vals)])
+    return (f"{name}: recovery after a push", "\n".join(md), rows)
+
+
+# ----------------------------------------------------------------------------- entry
+
+
+def extra_tables(name: str, docs: list[dict], novelty_of: dict) -> list:
+    """The tables a beyond-the-paper part adds, from its evaluations (and, for an alphabet,
+    the novelty of each character, stored with the part's results)."""
+    tables = _alphabet(name, docs, None, novelty_of)[0]
+    r = _recovery_table(name, docs)
+    return tables + ([r] if r else [])
+
+
+def extra_figures(parts: dict[str, list[dict]], store: Path, fig_dir: Path,
+                  novelty: dict) -> list[Path]:
+    """The figures the beyond-the-paper studies add (PNG paths; SVG beside them)."""
+    figures = []
+    for name, docs in parts.items():
+        built: list[tuple[str, Any, dict]] = []
+        g = _gain_sweep(name, docs)
+        if g:
+            built.append((f"{name}_gain_sweep", *g))
+        built += _alphabet(name, docs, store, novelty.get(name, {}))[1]
+        p = _pushes(name, docs, store)
+        if p:
+            built.append((f"{name}_push", *p))
+        for fname, fig, _info in built:
+            figures += [q for q in _save(fig, fig_dir, fname) if q.suffix == ".png"]
+    return figures
+
+
+def novelty_by_char(plan) -> dict:
+    """Per part with ten or more characters: character -> mean novelty of its recordings
+    against the first training's data and statistics."""
+    if plan is None:
+        return {}
+    out = {}
+    from ..learning.checkpoint import load_lower_layer
+
+    for name, evs in plan.parts.items():
+        chars = _ordered(ev.record.char for ev in evs)
+        if len(chars) < 10 or not evs:
+            continue
+        tr = evs[0].train
+        run_dir, done = tr.status()
+        if not done:
+            continue
+        demos = tr.data.run()
+        train_demos = demos[: len(demos) - tr.n_val]
+        norm = load_lower_layer(run_dir).normalizer
+        per: dict = {}
+        for rec in _ordered_records(evs):
+            per.setdefault(rec.char, []).append(novelty(rec.run(), train_demos, norm))
+        out[name] = {c: float(np.mean(v)) for c, v in per.items()}
+    return out
+
+
+def _ordered_records(evs):
+    seen = []
+    for ev in evs:
+        if ev.record not in seen:
+            seen.append(ev.record)
+    return seen
+
