@@ -332,12 +332,11 @@ PAPER = StudySpec(
         # Preliminary: which upper-layer content, on the learned 'A', both networks.
         Part("preliminary", contents=("theta", "theta,dtheta", "theta,dtheta,tau"), seeds=(0,),
              characters=("A",)),
-        # Ablations (MLP, seed 0): the next-step timing, training on the sliding horizon,
-        # running a held-trained network on a sliding horizon, and the three readings.
+        # Ablations (MLP, seed 0). The readings, and the held-trained network run on a
+        # sliding horizon (a lead it was not trained for) ...
         Part(
             "ablation",
             networks=("mlp",),
-            train_timings=("paper", "sliding", "next-step"),
             seeds=(0,),
             runs=(
                 _OFF,
@@ -347,6 +346,15 @@ PAPER = StudySpec(
                 RunVariant(feedback=False, timing="sliding"),
                 RunVariant(timing="sliding"),
             ),
+        ),
+        # ... and networks trained on the sliding and on the next-step timing, run on their
+        # own timing and on the paper's held one (what the mismatch costs).
+        Part(
+            "ablation_timing",
+            networks=("mlp",),
+            train_timings=("sliding", "next-step"),
+            seeds=(0,),
+            runs=(_OFF, _ON, RunVariant(feedback=False, timing="paper"), RunVariant(timing="paper")),
         ),
     ),
 )
