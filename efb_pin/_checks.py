@@ -14,7 +14,20 @@ import numpy as np
 
 from .errors import InvalidInput
 
-__all__ = ["check_array", "check_int", "check_number", "shape_text"]
+__all__ = ["MAX_SEED", "check_array", "check_int", "check_number", "check_seed", "shape_text"]
+
+MAX_SEED = 2**64 - 1
+"""The largest seed accepted anywhere: NumPy, torch and the HDF5 store all take unsigned
+64-bit seeds (an HDF5 attribute holds up to 2**64 - 1; torch refuses more)."""
+
+
+def short_repr(value: Any, limit: int = 60) -> str:
+    """``repr(value)``, cut to about ``limit`` characters (a 400-digit int stays readable)."""
+    try:
+        text = repr(value)
+    except Exception:  # noqa: BLE001 - a broken __repr__ must not hide the real message
+        text = f"<{type(value).__name__}>"
+    return text if len(text) <= limit else f"{text[: limit - 15]}...{text[-10:]} ({len(text)} chars)"
 
 #: A shape to check against: ints are exact sizes, a str (e.g. "T", "n") is any size.
 Shape = tuple
@@ -47,11 +60,20 @@ def check_array(
         copy: Return a copy even when ``value`` already is such an array.
         readonly: Mark the returned array read-only (implies a copy).
     """
+    if isinstance(value, (np.ndarray, np.generic)) and value.dtype.kind == "c" and dtype is not bool:
+        # numpy would drop the imaginary part with only a warning
+        raise InvalidInput(f"{name} must be a real numeric array of shape {shape_text(shape)}, "
+                           f"got complex values (dtype {value.dtype})")
     try:
         if copy or readonly:
             arr = np.array(value, dtype=dtype, copy=True)
         else:
             arr = np.asarray(value, dtype=dtype)
+    except OverflowError:
+        raise InvalidInput(
+            f"{name} holds a number too large for a float64 (|x| <= 1.8e308 accepted): "
+            f"{short_repr(value)}"
+        ) from None
     except (TypeError, ValueError) as exc:
         raise InvalidInput(
             f"{name} must be a numeric array of shape {shape_text(shape)}: {exc}"
@@ -85,7 +107,7 @@ def check_number(
     """
     try:
         v = math.nan if isinstance(value, (bool, str, bytes)) else float(value)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         v = math.nan
     if positive:
         need = "a positive finite number"
@@ -101,12 +123,41 @@ def check_number(
         or (minimum is not None and v < minimum)
         or (below is not None and v >= below)
     ):
-        raise InvalidInput(f"{name} must be {need}, got {value!r}")
+        raise InvalidInput(f"{name} must be {need}, got {short_repr(value)}")
     return v
 
 
-def check_int(value: Any, name: str, minimum: int = 0) -> int:
-    """``value`` as an int >= ``minimum`` (bools refused), else :class:`InvalidInput`."""
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
-        raise InvalidInput(f"{name}={value!r} must be an int >= {minimum}")
+def check_int(value: Any, name: str, minimum: int = 0, maximum: int | None = None) -> int:
+    """``value`` as an int >= ``minimum`` (and <= ``maximum``; bools refused), else
+    :class:`InvalidInput`."""
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, (int, np.integer))
+        or value < minimum
+        or (maximum is not None and value > maximum)
+    ):
+        need = f"an int >= {minimum}" if maximum is None else f"an int from {minimum} to {maximum}"
+        raise InvalidInput(f"{name}={short_repr(value)} must be {need}")
+    return int(value)
+
+
+def check_seed(value: Any, name: str = "seed", offset: int = 0, minimum: int = 0) -> int:
+    """A seed: an int from ``minimum`` (0) to :data:`MAX_SEED` (2**64 - 1), else
+    :class:`InvalidInput`.
+
+    ``offset`` is the largest amount the caller adds to it (e.g. trial seeds ``seed + i``),
+    so that every derived seed stays in range too. (Training seeds go to torch alone, which
+    also takes negative ones: ``minimum=-2**63`` there.)
+    """
+    top = MAX_SEED - int(offset)
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, (int, np.integer))
+        or not minimum <= value <= top
+    ):
+        low = "-2**63" if minimum == -(2**63) else str(minimum)
+        limit = "2**64 - 1" if not offset else f"2**64 - 1 - {int(offset)} = {top}"
+        raise InvalidInput(
+            f"{name}={short_repr(value)} is not a valid seed; seeds are integers from {low} to {limit}"
+        )
     return int(value)

@@ -1,16 +1,20 @@
 """The ``efb-pin`` command line: collect, train, run, demo, study.
 
-Parsing only: each command hands its arguments to the library function that does the work
-(the demo's own steps are in :mod:`efb_pin.demo`).
+Parsing only: each command checks its arguments and its output path before any work and
+hands them to the library function that does the work (the demo's own steps are in
+:mod:`efb_pin.demo`). Errors end with a one-line message and exit status 2; Ctrl-C and
+SIGTERM end with a line saying what was kept (status 130 / 143).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import signal
 import sys
 from pathlib import Path
 
+from ._checks import check_int, check_seed
 from .demo import add_demo_arguments, run_demo
 from .errors import EfbPinError
 
@@ -18,22 +22,44 @@ from .errors import EfbPinError
 def _cmd_collect(a) -> int:
     from .collect import collect_demonstrations
 
+    a._hint = _collect_hint
     demos = collect_demonstrations(a.char, a.demos, a.seed, out=a.out, overwrite=a.overwrite,
                                    first_index=a.first_index)
     print(f"wrote {len(demos)} demonstrations of {a.char!r} to {a.out}")
     return 0
 
 
+def _collect_hint(a) -> str:
+    from ._io import partial_dir
+    from .collect import partial_count
+
+    n = partial_count(a.out)
+    if not n:
+        return f"nothing was written to {a.out}"
+    return (f"{n} finished demonstrations are kept in {partial_dir(a.out)}; run the same "
+            "command again to resume")
+
+
 def _cmd_train(a) -> int:
+    from ._io import check_output_dir, partial_dir
     from .recording import load_demonstrations
     from .hierarchy.upper_layer import get_timing
     from .learning import split_demonstrations, train_lower_layer
+    from .learning.train import RUN_FILES
     from .presets import Recipe
 
-    demos = load_demonstrations(a.data)
-    train, val = split_demonstrations(demos, a.n_train, a.n_val)
+    check_seed(a.seed, "--seed", minimum=-(2**63))  # torch's range
+    for name in ("epochs", "n_train", "n_val"):
+        check_int(getattr(a, name), "--" + name.replace("_", "-"), 1)
+    if a.threads is not None:
+        check_int(a.threads, "--threads", 1)
     t = get_timing(a.timing)
     recipe = Recipe(epochs=a.epochs, horizon=t.horizon, refresh=t.refresh)
+    check_output_dir(a.out, a.overwrite, RUN_FILES, "run folder")
+    a._hint = lambda a: (f"nothing was written to {a.out}; the unfinished training is in "
+                         f"{partial_dir(a.out)}")
+    demos = load_demonstrations(a.data)
+    train, val = split_demonstrations(demos, a.n_train, a.n_val)
     res = train_lower_layer(train, val, model=a.model, upper=a.upper, recipe=recipe,
                             seed=a.seed, out_dir=a.out, overwrite=a.overwrite, threads=a.threads)
     print(f"best validation loss {res.best_val_loss:.5f} at epoch {res.best_epoch}; checkpoints in {a.out}")
@@ -42,22 +68,24 @@ def _cmd_train(a) -> int:
 
 def _cmd_run(a) -> int:
     from .recording import load_demonstrations
-    from .evaluation.trials import evaluate, save_evaluation
+    from .evaluation.trials import check_evaluation_dir, diverged_text, evaluate, save_evaluation
     from .hierarchy.upper_layer import get_timing
     from .learning.checkpoint import load_lower_layer
     from .operator.characters import _check_char
     from .presets import RunSettings
     from .study import upper_recording
+    from .study.tasks import TRIAL_SEED
 
     _check_char(a.char)
-    lower = load_lower_layer(a.checkpoint, expect_upper=a.upper) if a.upper else load_lower_layer(a.checkpoint)
-    if a.upper_data:
-        ups = [d for d in load_demonstrations(a.upper_data) if d.character == a.char]
-        if not ups:
-            raise EfbPinError(f"{a.upper_data} holds no recording of {a.char!r}")
-        recording = ups[0]
-    else:
-        recording = upper_recording(a.char, a.seed)
+    trials = check_int(a.trials, "--trials", 1)
+    # the trials use seeds seed + 1000 .. seed + 1000 + trials - 1; without --upper-data the
+    # upper recording is collected with the seed (index 100)
+    check_seed(a.seed, "--seed", offset=TRIAL_SEED + trials - 1)
+    if not a.upper_data:
+        from .collect import check_collection_seed
+        from .study.cache import UPPER_INDEX
+
+        check_collection_seed(a.seed, UPPER_INDEX, "--seed")
     timing = {}
     if a.timing:
         t = get_timing(a.timing)
@@ -66,10 +94,22 @@ def _cmd_run(a) -> int:
     settings = RunSettings(feedback=not a.no_feedback, feedback_mode=a.feedback_mode,
                            feedback_gain=gain, feedback_law=a.feedback_law,
                            feedback_ki=a.ki, feedback_kd=a.kd, **timing)
-    ev = evaluate(lower, recording, settings, a.trials, seed=a.seed + 1000, progress=True)
+    check_evaluation_dir(a.out, a.overwrite)
+    a._hint = lambda a: f"nothing was written to {a.out}"
+    lower = load_lower_layer(a.checkpoint, expect_upper=a.upper,
+                             allow_unfinished=a.allow_unfinished)
+    if a.upper_data:
+        ups = [d for d in load_demonstrations(a.upper_data) if d.character == a.char]
+        if not ups:
+            raise EfbPinError(f"{a.upper_data} holds no recording of {a.char!r}")
+        recording = ups[0]
+    else:
+        recording = upper_recording(a.char, a.seed)
+    ev = evaluate(lower, recording, settings, trials, seed=a.seed + TRIAL_SEED, progress=True)
     info = {"character": a.char, "checkpoint": str(a.checkpoint), "model": lower.kind, "upper_content": lower.upper}
     paths = save_evaluation(a.out, ev, recording, info, overwrite=a.overwrite)
     print(json.dumps(ev.summary, indent=2))
+    print(diverged_text(ev.summary))
     print("wrote " + ", ".join(str(p) for p in paths))
     return 0
 
@@ -100,6 +140,7 @@ def build_parser() -> argparse.ArgumentParser:
     from .hierarchy.error_feedback import READINGS
     from .learning.dataset import UPPER_CONTENTS
 
+    upper_choices = " | ".join(UPPER_CONTENTS)
     p = argparse.ArgumentParser(prog="efb-pin", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
 
@@ -115,7 +156,9 @@ def build_parser() -> argparse.ArgumentParser:
     t = sub.add_parser("train", help="train a lower layer on demonstrations")
     t.add_argument("--data", required=True)
     t.add_argument("--model", default="mlp", choices=["mlp", "lstm"])
-    t.add_argument("--upper", default="theta,dtheta,tau", choices=list(UPPER_CONTENTS))
+    t.add_argument("--upper", default="theta,dtheta,tau", choices=list(UPPER_CONTENTS),
+                   metavar="CONTENT", help=f"upper-layer content: {upper_choices} (default "
+                   "theta,dtheta,tau)")
     t.add_argument("--epochs", type=int, default=1000)
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--n-train", type=int, default=5)
@@ -141,11 +184,13 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--kd", type=float, default=0.0, help="derivative gain [s] (pid)")
     r.add_argument("--timing", default=None, choices=["paper", "sliding", "next-step"],
                    help="upper-layer timing at run time (default: the network's training timing)")
-    r.add_argument("--upper", default=None, choices=list(UPPER_CONTENTS),
-                   help="expected upper-layer content of the checkpoint")
+    r.add_argument("--upper", default=None, choices=list(UPPER_CONTENTS), metavar="CONTENT",
+                   help=f"expected upper-layer content of the checkpoint: {upper_choices}")
     r.add_argument("--upper-data", default=None, help="HDF5 with the upper layer's recording")
     r.add_argument("--seed", type=int, default=0)
-    r.add_argument("--out", required=True)
+    r.add_argument("--allow-unfinished", action="store_true",
+                   help="use a checkpoint of an interrupted training (refused otherwise)")
+    r.add_argument("--out", required=True, help="output folder (written whole)")
     r.add_argument("--overwrite", action="store_true")
     r.set_defaults(func=_cmd_run)
 
@@ -171,13 +216,42 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+class _Terminated(KeyboardInterrupt):
+    """SIGTERM, raised where the program is so that clean-up runs (``finally`` blocks)."""
+
+
+def _on_sigterm(signum, frame):
+    raise _Terminated()
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    prev = None
+    try:
+        prev = signal.signal(signal.SIGTERM, _on_sigterm)
+    except ValueError:  # not the main thread: leave the signal alone
+        pass
     try:
         return args.func(args)
+    except KeyboardInterrupt as exc:
+        what = "terminated (SIGTERM)" if isinstance(exc, _Terminated) else "interrupted"
+        hint = getattr(args, "_hint", None)
+        try:
+            text = hint(args) if hint else ""
+        except Exception:  # noqa: BLE001 - the hint must not hide the interruption
+            text = ""
+        print(f"\nefb-pin: {what}" + (f"; {text}" if text else ""), file=sys.stderr)
+        return 143 if isinstance(exc, _Terminated) else 130
     except EfbPinError as exc:
         print(f"efb-pin: error: {exc}", file=sys.stderr)
         return 2
+    except OSError as exc:  # a full disk, a vanished folder: the system's own message
+        where = f": {exc.filename}" if exc.filename else ""
+        print(f"efb-pin: error: {exc.strerror or exc}{where}", file=sys.stderr)
+        return 1
+    finally:
+        if prev is not None:
+            signal.signal(signal.SIGTERM, prev)
 
 
 if __name__ == "__main__":

@@ -3,22 +3,27 @@ on the board, everything is recorded every 2 ms (the paper's data collection).""
 
 from __future__ import annotations
 
+import json
+import os
+import shutil
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
-from ._version import software_versions
+from ._checks import check_int
+from ._version import __version__, software_versions
 from .dynamics.kinematics import solve_ik
 from .dynamics.model import RobotModel, load_crane_x7
 from .dynamics.whiteboard import Whiteboard
 from .episode import Recorder, bilateral_episode
-from .errors import InvalidInput, UnreachableBoard
+from .errors import EfbPinError, InvalidInput, OutputBusy, UnreachableBoard
 from .operator.characters import SUPPORTED_CHARACTERS, _check_char
 from .operator.hand import SimulatedOperator
 from .operator.plan import Variation, plan_writing
 from .presets import CRANE_X7_RIG, ControlGains, OperatorStyle
 from .state import LOCKED_JOINT
-from .recording import ArmRecord, Demonstration, save_demonstrations
+from .recording import ArmRecord, Demonstration, load_demonstrations, save_demonstrations
 
 
 @dataclass(frozen=True)
@@ -30,6 +35,32 @@ class CollectionSetup:
     style: OperatorStyle = OperatorStyle()
     variation_amount: float = 1.0
     substeps: int = 2
+
+
+def max_collection_seed(last_index: int) -> int:
+    """The largest session seed whose demonstrations up to index ``last_index`` can be
+    recorded: the episode of demonstration i is seeded ``1000 seed + i`` and seeds its two
+    plants twice that (+ 1), which must fit the plant's limit (2**63 - 1)."""
+    from ._checks import MAX_SEED
+    from .dynamics import plant
+
+    top = getattr(plant, "MAX_SEED", MAX_SEED)
+    return max(-1, ((top - 1) // 2 - int(last_index)) // 1000)
+
+
+def check_collection_seed(seed, last_index: int, name: str = "seed") -> int:
+    """``seed`` as a session seed for demonstrations up to ``last_index``, else
+    :class:`InvalidInput` naming the value and the largest one allowed."""
+    from ._checks import short_repr
+
+    top = max_collection_seed(last_index)
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= seed <= top:
+        raise InvalidInput(
+            f"{name}={short_repr(seed)} is not a valid seed; seeds are integers from 0 to {top} "
+            f"when demonstrations up to index {last_index} are recorded (the simulation of "
+            "demonstration i is seeded 2 (1000 seed + i) + 1, which must fit 2**63 - 1)"
+        )
+    return int(seed)
 
 
 def _check_reachable(robot: RobotModel, board: Whiteboard, plan) -> np.ndarray:
@@ -67,6 +98,10 @@ def record_demonstration(
             default: a plain :class:`~efb_pin.episode.Recorder`.
     """
     char = _check_char(char)
+    index = check_int(index, "index")
+    seed = check_collection_seed(seed, index)
+    if not isinstance(setup, CollectionSetup):
+        raise InvalidInput(f"setup must be a CollectionSetup, got {type(setup).__name__}")
     robot = robot or load_crane_x7()
     var = variation if variation is not None else Variation.draw(
         (seed, index), setup.variation_amount
@@ -120,11 +155,120 @@ def record_demonstration(
     )
 
 
+PARTIAL_FORMAT = "efb_pin.collect_partial"
+"""``format`` of the manifest of a collection's partial store (see :func:`collect_demonstrations`)."""
+
+
+def _setup_identity(setup: CollectionSetup) -> dict:
+    from ._io import strict
+
+    return strict({
+        "board": setup.board.summary(),
+        "gains": setup.gains.to_dict(),
+        "style": setup.style.to_dict(),
+        "variation_amount": setup.variation_amount,
+        "substeps": setup.substeps,
+    })
+
+
+class _PartialStore:
+    """``<out>.partial/``: the finished demonstrations of one collect command, one small
+    HDF5 file each (``<index>.h5``, written atomically), and ``manifest.json``, the
+    command's identity. Held locked (``flock``) while a collection runs."""
+
+    def __init__(self, out: Path, identity: dict):
+        from ._io import _lock_dir, partial_dir
+
+        self.dir = partial_dir(out)
+        self.identity = json.loads(json.dumps(identity))
+        manifest = self.dir / "manifest.json"
+        if self.dir.exists() and not self.dir.is_dir():
+            raise InvalidInput(f"{self.dir} exists and is not a folder; remove it to collect into {out}")
+        try:
+            self.dir.mkdir(exist_ok=True)
+        except OSError as exc:
+            raise InvalidInput(f"cannot create {self.dir}: {exc.strerror or exc}") from None
+        self._fd = _lock_dir(self.dir)
+        if self._fd is None:
+            raise OutputBusy(f"another process is collecting into {out} (it holds {self.dir})")
+        try:
+            if manifest.exists():
+                try:
+                    found = json.loads(manifest.read_text())
+                except (OSError, ValueError) as exc:
+                    raise InvalidInput(
+                        f"{manifest} is unreadable ({exc}); remove {self.dir} to start over"
+                    ) from None
+                if found != self.identity:
+                    raise InvalidInput(
+                        f"{self.dir} holds the finished demonstrations of another collect "
+                        f"command ({_describe(found, self.identity)}). Rerun that command to "
+                        f"finish it, or remove {self.dir} to start over"
+                    )
+            else:
+                from ._io import write_text_atomic
+
+                write_text_atomic(manifest, json.dumps(self.identity, indent=1, sort_keys=True) + "\n")
+        except BaseException:
+            self.close()
+            raise
+
+    def path(self, index: int) -> Path:
+        return self.dir / f"{index}.h5"
+
+    def get(self, index: int) -> Demonstration | None:
+        """Demonstration ``index`` if it was finished before (checked), else None."""
+        p = self.path(index)
+        if not p.is_file():
+            return None
+        try:
+            (demo,) = load_demonstrations(p)
+        except (EfbPinError, ValueError):
+            p.unlink()  # damaged (cannot happen through atomic writes): record it again
+            return None
+        ident = self.identity
+        if (demo.character, demo.seed, demo.meta.get("index")) != (ident["character"], ident["seed"], index):
+            raise InvalidInput(
+                f"{p} holds demonstration {demo.meta.get('index')!r} of {demo.character!r} with seed "
+                f"{demo.seed}, not {index} of {ident['character']!r} with seed {ident['seed']}; "
+                f"remove {self.dir} to start over"
+            )
+        return demo
+
+    def put(self, index: int, demo: Demonstration) -> None:
+        save_demonstrations(self.path(index), [demo], overwrite=True)
+
+    def close(self) -> None:
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None
+
+    def remove(self) -> None:
+        shutil.rmtree(self.dir, ignore_errors=True)
+        self.close()
+
+
+def _describe(found, wanted: dict) -> str:
+    """How the identity ``found`` in a manifest differs from ``wanted``, in words."""
+    if not isinstance(found, dict):
+        return "a manifest that is not a JSON object"
+    labels = {"character": "character", "seed": "seed", "first_index": "first index",
+              "n_demos": "number of demonstrations", "setup": "setup",
+              "efb_pin_version": "efb_pin version", "format": "format", "version": "version"}
+    parts = []
+    for key in sorted(set(found) | set(wanted), key=lambda k: list(labels).index(k) if k in labels else 99):
+        a, b = found.get(key), wanted.get(key)
+        if a != b:
+            label = labels.get(key, key)
+            parts.append(f"{label} differs" if key == "setup" else f"{label} {a!r}, not {b!r}")
+    return "; ".join(parts) or "unknown"
+
+
 def collect_demonstrations(
     char: str,
     n_demos: int = 7,
     seed: int = 0,
-    out: str | None = None,
+    out: str | os.PathLike | None = None,
     overwrite: bool = False,
     setup: CollectionSetup = CollectionSetup(),
     progress: bool = True,
@@ -132,29 +276,81 @@ def collect_demonstrations(
 ) -> list[Demonstration]:
     """Record ``n_demos`` demonstrations of ``char`` (indices first_index, first_index+1, ...)
     and, if ``out`` is given, save them to that HDF5 file (atomically, never overwriting
-    unless asked). Shows a progress bar."""
+    unless asked). Shows a progress bar.
+
+    Every argument and ``out`` are checked before any simulation. With ``out``, each
+    finished demonstration is kept at once in ``<out>.partial/`` (one HDF5 file each, plus a
+    manifest of this command's identity: character, seed, first index, count, setup): a
+    collection that is stopped (Ctrl-C, SIGTERM, a crash) and run again with the same
+    arguments resumes where it stopped; run with other arguments it is refused (the partial
+    store belongs to the first command). The final file is written whole at the end and the
+    partial store removed.
+    """
     from tqdm.auto import tqdm
 
-    from ._io import check_writable
+    from ._io import check_writable, remove_stale_temporaries
 
     char = _check_char(char)
     if not isinstance(n_demos, (int, np.integer)) or isinstance(n_demos, bool) or n_demos < 1:
         raise InvalidInput(f"n_demos must be a positive integer, got {n_demos!r}")
+    n_demos = int(n_demos)
+    first_index = check_int(first_index, "first_index")
+    seed = check_collection_seed(seed, first_index + n_demos - 1)
+    if not isinstance(setup, CollectionSetup):
+        raise InvalidInput(f"setup must be a CollectionSetup, got {type(setup).__name__}")
+    store = None
     if out is not None:
-        check_writable(out, overwrite)  # fail before minutes of simulation, not after
-    robot = load_crane_x7()
-    demos = []
-    for i in tqdm(range(first_index, first_index + n_demos), desc=f"collect {char!r}", disable=not progress):
-        demos.append(record_demonstration(char, seed, i, setup, robot))
-    if out is not None:
-        save_demonstrations(out, demos, overwrite=overwrite, attrs={"character": char, "seed": seed})
+        out = check_writable(out, overwrite)  # fail before minutes of simulation, not after
+        remove_stale_temporaries(out)
+        identity = {
+            "format": PARTIAL_FORMAT,
+            "version": 1,
+            "character": char,
+            "seed": seed,
+            "first_index": first_index,
+            "n_demos": n_demos,
+            "setup": _setup_identity(setup),
+            "efb_pin_version": __version__,
+        }
+        store = _PartialStore(out, identity)
+    try:
+        robot = load_crane_x7()
+        demos = []
+        indices = range(first_index, first_index + n_demos)
+        for i in tqdm(indices, desc=f"collect {char!r}", disable=not progress):
+            demo = store.get(i) if store is not None else None
+            if demo is None:
+                demo = record_demonstration(char, seed, i, setup, robot)
+                if store is not None:
+                    store.put(i, demo)
+            demos.append(demo)
+        if out is not None:
+            save_demonstrations(out, demos, overwrite=overwrite, attrs={"character": char, "seed": seed})
+            store.remove()
+    finally:
+        if store is not None:
+            store.close()
     return demos
+
+
+def partial_count(out: str | os.PathLike) -> int:
+    """How many finished demonstrations the partial store of ``out`` keeps (0 if none)."""
+    from ._io import partial_dir
+
+    d = partial_dir(out)
+    try:
+        return sum(1 for p in d.glob("*.h5") if p.stem.isdigit())
+    except OSError:
+        return 0
 
 
 __all__ = [
     "SUPPORTED_CHARACTERS",
     "CollectionSetup",
+    "check_collection_seed",
     "collect_demonstrations",
+    "max_collection_seed",
+    "partial_count",
     "record_demonstration",
     "software_versions",
 ]

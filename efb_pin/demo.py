@@ -14,16 +14,78 @@ from pathlib import Path
 from .errors import EfbPinError
 
 
+DEMO_FILES = ("without_feedback.png", "with_feedback.png", "metrics.json")
+"""What the demo writes into its output folder (written whole, see :func:`run_demo`)."""
+
+
 def _fresh_dir(path: Path) -> Path:
-    """``path`` if it does not exist or is empty, else the first ``path_2``, ``path_3``..."""
+    """``path`` if it does not exist or is empty, else the first ``path_2``, ``path_3``...
+
+    Only for the default folder: an ``--out`` given by the user is never renamed."""
     if not path.exists() or (path.is_dir() and not any(path.iterdir())):
         return path
     i = 2
     while True:
         cand = path.with_name(f"{path.name}_{i}")
-        if not cand.exists():
+        if not cand.exists() and not cand.with_name(cand.name + ".partial").exists():
             return cand
         i += 1
+
+
+def check_demo_arguments(a) -> Path:
+    """Check every argument of the demo and its output folder before any work; return the
+    folder (an ``--out`` given is used as it is: refused if it holds files, unless
+    ``--overwrite``; the default one is a fresh ``efb_pin_demo/<char>_<model>_seed<seed>``)."""
+    from ._checks import check_int, check_number, check_seed
+    from ._io import check_output_dir
+    from .operator.characters import _check_char
+    from .study.tasks import TRIAL_SEED
+
+    _check_char(a.char)
+    trials = check_int(a.trials, "--trials", 1)
+    check_int(a.epochs, "--epochs", 1)
+    check_number(a.feedback_gain, "--feedback-gain")
+    # the recordings use the seed, the trials seed + 1000 .. seed + 1000 + trials - 1
+    check_seed(a.seed, "--seed", offset=TRIAL_SEED + trials - 1)
+    from .collect import check_collection_seed
+    from .study.cache import UPPER_INDEX
+
+    check_collection_seed(a.seed, UPPER_INDEX, "--seed")  # the demonstrations and recordings
+    if getattr(a, "meshcat", False) and getattr(a, "html", None):
+        from ._io import check_writable
+
+        check_writable(a.html)  # the page is written after the whole study: check it now
+    if a.out:
+        return check_output_dir(Path(a.out), getattr(a, "overwrite", False), DEMO_FILES, "demo folder")
+    out = _fresh_dir(Path("efb_pin_demo") / f"{a.char}_{a.model}_seed{a.seed}")
+    return check_output_dir(out, False, DEMO_FILES, "demo folder")
+
+
+def _table(res) -> str:
+    """The demo's table: mean ± std of each metric without and with feedback, and the
+    diverged trials; a metric with a non-finite value (a trial without ink has no distance)
+    shows "—" and how many trials lacked it, rather than failing."""
+    rows = [("", "w/o feedback", "w/ feedback")]
+
+    def cell(s: dict, fmt: str) -> str:
+        if s.get("mean") is None:
+            return f"— ({s.get('n_nonfinite', '?')} not finite)"
+        return fmt.format(s["mean"], s["std"])
+
+    for name, label, fmt in (
+        ("iou_2mm", "IoU (2 mm pen)", "{:.3f} ± {:.3f}"),
+        ("iou_4mm", "IoU (4 mm pen)", "{:.3f} ± {:.3f}"),
+        ("distance_mm", "ink distance [mm]", "{:.2f} ± {:.2f}"),
+        ("angular_mse", "angular error [rad²]", "{:.2e} ± {:.1e}"),
+    ):
+        a, b = res.without.summary[name], res.with_feedback.summary[name]
+        rows.append((label, cell(a, fmt), cell(b, fmt)))
+    a, b = res.without.summary, res.with_feedback.summary
+    rows.append(("diverged trials", f"{a['n_diverged']} of {a['n_trials']}",
+                 f"{b['n_diverged']} of {b['n_trials']}"))
+    w0 = max(len(r[0]) for r in rows)
+    w1 = max(len(r[1]) for r in rows)
+    return "\n".join(f"{r[0]:<{w0}}  {r[1]:<{w1}}  {r[2]}" for r in rows)
 
 
 def add_demo_arguments(p: argparse.ArgumentParser) -> None:
@@ -39,28 +101,44 @@ def add_demo_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--epochs", type=int, default=1000, help="training epochs (the paper: 1000)")
     p.add_argument("--meshcat", action="store_true", help="show the arm writing in meshcat")
     p.add_argument("--html", default=None, help="with --meshcat: also save a static HTML file")
-    p.add_argument("--out", default=None, help="output folder (default: a fresh efb_pin_demo/...)")
+    p.add_argument("--out", default=None,
+                   help="output folder, written whole; refused if it holds files unless "
+                   "--overwrite (default: a fresh efb_pin_demo/<char>_<model>_seed<seed>)")
+    p.add_argument("--overwrite", action="store_true", help="replace the --out folder")
 
 
 def run_demo(a) -> int:
     """The demo: the study for ``a.char`` (from the cache where it can), its pictures and
-    metrics in a fresh folder, the table printed, and the run in meshcat if asked."""
-    from ._io import write_text_atomic
+    metrics in a fresh folder, the table printed, and the run in meshcat if asked.
+
+    Every argument and the output folder are checked first (:func:`check_demo_arguments`);
+    the folder is built aside and renamed into place whole; ``metrics.json`` is strict JSON.
+    """
+    import json
+
+    from ._io import json_text, staged_dir, write_text_atomic
     from .evaluation.drawing import ink_polylines, save_comparison_png
+    from .evaluation.trials import diverged_text
     from .study import result_json, run_study
 
+    out = check_demo_arguments(a)
+    a._hint = lambda a: f"nothing was written to {out}"
     res, upper = run_study(a.char, a.model, a.feedback_mode, a.feedback_gain, a.seed, a.trials, a.epochs)
-    out = _fresh_dir(Path(a.out) if a.out else Path("efb_pin_demo") / f"{a.char}_{a.model}_seed{a.seed}")
-    out.mkdir(parents=True, exist_ok=True)
     ref = ink_polylines(upper.pen_xy, upper.ink)
-    for label, ev in (("without_feedback", res.without), ("with_feedback", res.with_feedback)):
-        s = ev.summary["iou_2mm"]
-        save_comparison_png(out / f"{label}.png", ref, ink_polylines(ev.last_run.pen_xy, ev.last_run.ink),
-                            title=f"{a.char} {label.replace('_', ' ')}  IoU {s['mean']:.2f}")
-    write_text_atomic(out / "metrics.json", result_json(res))
+    # result_json may hold bare Infinity/NaN (a trial without ink): re-written strictly
+    metrics = json_text(json.loads(result_json(res)))
+    with staged_dir(out, getattr(a, "overwrite", False), DEMO_FILES, "demo folder") as tmp:
+        for label, ev in (("without_feedback", res.without), ("with_feedback", res.with_feedback)):
+            s = ev.summary["iou_2mm"]
+            iou = "—" if s["mean"] is None else f"{s['mean']:.2f}"
+            save_comparison_png(tmp / f"{label}.png", ref, ink_polylines(ev.last_run.pen_xy, ev.last_run.ink),
+                                title=f"{a.char} {label.replace('_', ' ')}  IoU {iou}")
+        write_text_atomic(tmp / "metrics.json", metrics)
     print(f"\nCharacter {a.char!r}, lower layer {a.model.upper()} trained on 'A', "
           f"{a.trials} trials, feedback reading {a.feedback_mode!r}:\n")
-    print(res.table())
+    print(_table(res))
+    print(f"\nw/o feedback: {diverged_text(res.without.summary)}; "
+          f"w/ feedback: {diverged_text(res.with_feedback.summary)}")
     print(f"\nPictures and metrics in {out}/")
     if a.meshcat:
         from .dynamics import Whiteboard, load_crane_x7
@@ -85,6 +163,9 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     try:
         return run_demo(args)
+    except KeyboardInterrupt:
+        print("\ninterrupted; nothing was written to the demo folder", file=sys.stderr)
+        return 130
     except EfbPinError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -50,6 +50,21 @@ class CheckpointError(EfbPinError):
     """A checkpoint is missing, corrupted, or does not match what it is loaded into."""
 
 
+class TrainingDiverged(EfbPinError, FloatingPointError):
+    """A training's loss became NaN or infinite."""
+
+
+class UnfinishedRun(CheckpointError):
+    """A run folder holds an interrupted training: its last epoch is not the last one asked for.
+
+    Loading it anyway needs ``allow_unfinished=True`` (``--allow-unfinished``).
+    """
+
+
+class OutputBusy(EfbPinError):
+    """Another process is writing the same output right now."""
+
+
 class FileExistsRefused(EfbPinError, FileExistsError):
     """Refused to overwrite an existing file without ``overwrite=True``."""
 

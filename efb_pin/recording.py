@@ -26,8 +26,9 @@ File schema (``schema_version`` 1), one HDF5 file written once, never appended t
         ink                 bool    (T,)    the pen left ink at this sample
     /demos/001              ...
 
-Groups are numbered from 000 in the order given to :func:`save_demonstrations`;
-datasets are gzip-compressed (level 4). Sample ``i`` is at time ``i * dt``.
+Groups are numbered from 000 in the order given to :func:`save_demonstrations` (at least
+three digits: 000 ... 999, 1000, ...; read back in numeric order); datasets are
+gzip-compressed (level 4). Sample ``i`` is at time ``i * dt``.
 """
 
 from __future__ import annotations
@@ -42,7 +43,7 @@ from typing import Any
 
 import numpy as np
 
-from ._checks import check_array
+from ._checks import check_array, short_repr
 from ._io import atomic_path
 from ._version import __version__
 from .errors import InvalidInput
@@ -148,6 +149,11 @@ class Demonstration:
             raise InvalidInput(f"character must be a non-empty str, got {self.character!r}")
         if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)):
             raise InvalidInput(f"seed must be an int, got {self.seed!r}")
+        if not -(2**63) <= self.seed < 2**64:  # stored as a 64-bit HDF5 integer
+            raise InvalidInput(
+                f"seed={short_repr(self.seed)} does not fit a 64-bit HDF5 integer (-2**63 to "
+                "2**64 - 1)"
+            )
         object.__setattr__(self, "seed", int(self.seed))
         try:
             dt = float(self.dt)
@@ -277,7 +283,11 @@ def _open(path: str | os.PathLike):
     import h5py
 
     p = Path(path)
-    if not p.exists():
+    try:
+        exists = p.exists()
+    except (OSError, ValueError) as exc:  # e.g. an embedded NUL, a name too long
+        raise InvalidInput(f"demonstrations path {short_repr(str(p))} is not usable: {exc}") from None
+    if not exists:
         raise InvalidInput(f"demonstrations file {p} does not exist")
     if not p.is_file():
         raise InvalidInput(f"demonstrations path {p} is not a file")
@@ -293,17 +303,33 @@ def _open(path: str | os.PathLike):
         raise InvalidInput(f"{p} is a corrupted or unreadable HDF5 file: {exc}") from exc
     try:
         fmt = _plain(f.attrs.get("format"))
-        if fmt != FORMAT:
-            raise InvalidInput(f"{p} has format={fmt!r}; expected format={FORMAT!r}")
+        if not isinstance(fmt, str) or fmt != FORMAT:
+            raise InvalidInput(f"{p} has format={short_repr(fmt)}; expected format={FORMAT!r}")
         ver = _plain(f.attrs.get("schema_version"))
         if not isinstance(ver, int) or isinstance(ver, bool) or ver != SCHEMA_VERSION:
             raise InvalidInput(
-                f"{p} has schema_version={ver!r}; this efb_pin reads schema_version={SCHEMA_VERSION}"
+                f"{p} has schema_version={short_repr(ver)}; this efb_pin reads "
+                f"schema_version={SCHEMA_VERSION}"
             )
-    except Exception:
+    except InvalidInput:
         f.close()
         raise
+    except Exception as exc:  # h5py raises assorted types for damaged attributes
+        f.close()
+        raise InvalidInput(
+            f"{p} has unreadable file attributes: {type(exc).__name__}: {exc}"
+        ) from exc
     return f
+
+
+def _group_order(names: list[str], where: str) -> list[str]:
+    """The demonstration groups in stored (numeric) order: "999" before "1000"."""
+    bad = [n for n in names if not (n.isascii() and n.isdigit())]
+    if bad:
+        raise InvalidInput(
+            f"{where} holds groups {bad[:5]} that are not demonstration numbers (000, 001, ...)"
+        )
+    return sorted(names, key=int)
 
 
 def _plain(value: Any) -> Any:
@@ -330,10 +356,14 @@ def load_demonstrations(path: str | os.PathLike) -> list[Demonstration]:
     f = _open(p)
     out: list[Demonstration] = []
     try:
-        if "demos" not in f:
+        try:
+            root = f["demos"] if "demos" in f else None
+            names = list(root.keys()) if root is not None else None
+        except Exception as exc:  # noqa: BLE001 - e.g. /demos is a dataset, or damaged
+            raise InvalidInput(f"{p}:/demos is not a readable group: {type(exc).__name__}: {exc}") from exc
+        if names is None:
             raise InvalidInput(f"{p} has no /demos group")
-        names = sorted(f["demos"].keys())
-        for name in names:
+        for name in _group_order(names, f"{p}:/demos"):
             where = f"{p}:/demos/{name}"
             try:
                 g = f["demos"][name]
@@ -358,7 +388,7 @@ def load_demonstrations(path: str | os.PathLike) -> list[Demonstration]:
                 )
             except InvalidInput as exc:
                 raise InvalidInput(f"{where}: {exc}") from exc
-            except (KeyError, OSError, ValueError, TypeError) as exc:
+            except Exception as exc:  # noqa: BLE001 - h5py/numpy raise assorted types
                 raise InvalidInput(
                     f"{where} is corrupted or incomplete: {type(exc).__name__}: {exc}"
                 ) from exc
@@ -377,10 +407,12 @@ def load_attrs(path: str | os.PathLike) -> dict:
     f = _open(p)
     try:
         raw = {k: f.attrs[k] for k in f.attrs}
+        json_keys = set(json.loads(_text(raw.pop("json_attrs", "[]"))))
+        out: dict[str, Any] = {}
+        for k, v in raw.items():
+            out[k] = json.loads(_text(v)) if k in json_keys else _plain(v)
+    except Exception as exc:  # noqa: BLE001 - damaged attributes, bad JSON text
+        raise InvalidInput(f"{p} has unreadable file attributes: {type(exc).__name__}: {exc}") from exc
     finally:
         f.close()
-    json_keys = set(json.loads(_text(raw.pop("json_attrs", "[]"))))
-    out: dict[str, Any] = {}
-    for k, v in raw.items():
-        out[k] = json.loads(_text(v)) if k in json_keys else _plain(v)
     return out

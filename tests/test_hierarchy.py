@@ -526,7 +526,7 @@ def test_feedback_law_validation():
         FeedbackLaw("p", ki=1.0)
     with pytest.raises(InvalidInput, match="takes no kd"):
         FeedbackLaw("pi", ki=1.0, kd=0.1)
-    with pytest.raises(InvalidInput, match="ki=nan"):
+    with pytest.raises(InvalidInput, match="feedback ki must be a finite number, got nan"):
         FeedbackLaw("pi", ki=float("nan"))
     with pytest.raises(InvalidInput, match="needs scale"):
         ErrorFeedback(ReplayedUpperLayer(make_demo(0, T=403), UPPER_CONTENTS["theta"]), law=FeedbackLaw("pi", ki=1.0))

@@ -49,7 +49,7 @@ def test_toml_spec_round_trip_and_defaults(tmp_path):
         ('[[part]]\nname = "a"\ncharacters = ["a"]\n', "characters='a'"),
         ('trials = 0\n[[part]]\nname = "a"\n', "trials=0"),
         ('[[part]]\nname = "a"\n[[part.run]]\nreading = "later"\n', "run.reading='later'"),
-        ('[[part]]\nname = "a"\n[[part.run]]\ngain = "big"\n', "run.gain='big'"),
+        ('[[part]]\nname = "a"\n[[part.run]]\ngain = "big"\n', "run.gain must be a finite number, got 'big'"),
         ('name = "x"\n', "at least one \\[\\[part\\]\\]"),
         ('[[part]]\nname = "a"\n[[part]]\nname = "a"\n', "distinct"),
         ("[[part]\n", "not valid TOML"),

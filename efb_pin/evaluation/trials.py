@@ -16,14 +16,14 @@ from __future__ import annotations
 
 import csv
 import io
-import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .._io import write_text_atomic
+from .._checks import check_seed
+from .._io import json_text, staged_dir, write_text_atomic
 from ..recording import Demonstration
 from ..errors import InvalidInput
 from ..hierarchy.error_feedback import correction_spectrum
@@ -41,8 +41,8 @@ from .metrics import (
 if TYPE_CHECKING:
     from ..learning.lower_layer import LowerLayer
 
-__all__ = ["METRICS", "PEN_WIDTHS_MM", "Evaluation", "evaluate", "save_evaluation", "summarize",
-           "trial_metrics"]
+__all__ = ["EVALUATION_FILES", "METRICS", "PEN_WIDTHS_MM", "Evaluation", "check_evaluation_dir",
+           "diverged_text", "evaluate", "save_evaluation", "summarize", "trial_metrics"]
 
 PEN_WIDTHS_MM = (1, 2, 3, 4, 5, 6)
 """Pen widths [mm] at which every trial's IoU is computed: the paper's images came from a
@@ -138,8 +138,10 @@ def evaluate(
     upper layer's ``recording``, and compute the metrics."""
     from tqdm.auto import tqdm
 
-    if not isinstance(trials, int) or trials < 1:
+    if isinstance(trials, bool) or not isinstance(trials, (int, np.integer)) or trials < 1:
         raise InvalidInput(f"trials must be a positive integer, got {trials!r}")
+    trials = int(trials)
+    seed = check_seed(seed, "seed", offset=trials - 1)  # trial seeds seed .. seed + trials - 1
     rows = []
     run = first = None
     label = "w/ feedback" if settings.feedback else "w/o feedback"
@@ -150,6 +152,23 @@ def evaluate(
     return Evaluation(rows, summarize(rows), run, settings, first)
 
 
+EVALUATION_FILES = ("metrics.json", "trials.csv", "drawing.png")
+"""The files :func:`save_evaluation` writes (and the only ones its folder may hold)."""
+
+
+def check_evaluation_dir(out_dir: str | Path, overwrite: bool = False) -> Path:
+    """Check, before any simulation, that :func:`save_evaluation` may write ``out_dir``
+    (see :func:`~efb_pin._io.check_output_dir`)."""
+    from .._io import check_output_dir
+
+    return check_output_dir(out_dir, overwrite, EVALUATION_FILES, "evaluation folder")
+
+
+def diverged_text(summary: dict) -> str:
+    """``"0 of 5 trials diverged"``, from a :func:`summarize` summary."""
+    return f"{summary['n_diverged']} of {summary['n_trials']} trials diverged"
+
+
 def save_evaluation(
     out_dir: str | Path,
     ev: Evaluation,
@@ -157,30 +176,39 @@ def save_evaluation(
     info: dict,
     overwrite: bool = False,
 ) -> list[Path]:
-    """Write metrics.json, trials.csv and drawing.png (the paper's style) into ``out_dir``."""
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    """Write metrics.json, trials.csv and drawing.png (the paper's style) into ``out_dir``.
+
+    The folder is written whole: built aside in ``<out_dir>.partial`` and renamed into place
+    (an existing folder is replaced whole with ``overwrite``, refused otherwise, and so is
+    a folder holding other files). ``metrics.json`` is strict JSON: a non-finite number
+    (e.g. the distance of a trial without ink) is ``null`` with a ``"nonfinite"`` flag
+    beside it. The summary's ``n_diverged`` is in ``metrics.json``, each trial's
+    ``diverged`` in ``trials.csv``, and the count in the drawing's title.
+    """
     doc = {"info": info} | ev.to_dict()
-    paths = [write_text_atomic(out / "metrics.json", json.dumps(doc, indent=2), overwrite)]
+    metrics = json_text(doc)  # before any file: a document that cannot be written fails here
     buf = io.StringIO()
     cols = ["seed", *METRICS, "ink_fraction", "diverged"]
     w = csv.DictWriter(buf, fieldnames=cols, extrasaction="ignore")
     w.writeheader()
     for row in ev.trials:
         w.writerow(row)
-    paths.append(write_text_atomic(out / "trials.csv", buf.getvalue(), overwrite))
     s = ev.summary
+    iou = s["iou_2mm"]
+    iou_text = "—" if iou["mean"] is None else f"{iou['mean']:.2f}±{iou['std']:.2f}"
     title = (
-        f"{recording.character} {'w/' if ev.settings.feedback else 'w/o'} feedback  IoU "
-        f"{s['iou_2mm']['mean']:.2f}±{s['iou_2mm']['std']:.2f}"
+        f"{recording.character} {'w/' if ev.settings.feedback else 'w/o'} feedback  IoU {iou_text}"
     )
-    paths.append(
+    if s.get("n_diverged"):
+        title += f"  ({s['n_diverged']}/{s['n_trials']} diverged)"
+    final = Path(out_dir)
+    with staged_dir(final, overwrite, EVALUATION_FILES, "evaluation folder") as tmp:
+        write_text_atomic(tmp / "metrics.json", metrics)
+        write_text_atomic(tmp / "trials.csv", buf.getvalue())
         save_comparison_png(
-            out / "drawing.png",
+            tmp / "drawing.png",
             ink_polylines(recording.pen_xy, recording.ink),
             ink_polylines(ev.last_run.pen_xy, ev.last_run.ink),
-            overwrite=overwrite,
             title=title,
         )
-    )
-    return paths
+    return [final / name for name in EVALUATION_FILES]

@@ -73,16 +73,13 @@ class FeedbackLaw:
 
     def __post_init__(self):
         check_choice("feedback law", self.law, LAWS)
-        for name in ("kp", "ki", "kd", "windup", "d_cutoff", "ts"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) or not np.isfinite(v):
-                raise InvalidInput(f"feedback {name}={v!r} must be a finite number")
-            object.__setattr__(self, name, float(v))
-        if self.windup <= 0 or self.d_cutoff <= 0 or self.ts <= 0:
-            raise InvalidInput(
-                f"feedback windup={self.windup}, d_cutoff={self.d_cutoff} rad/s and ts={self.ts} s "
-                "must be positive"
-            )
+        from .._checks import check_number
+
+        for name in ("kp", "ki", "kd"):
+            object.__setattr__(self, name, check_number(getattr(self, name), f"feedback {name}"))
+        for name in ("windup", "d_cutoff", "ts"):
+            object.__setattr__(self, name, check_number(getattr(self, name), f"feedback {name}",
+                                                        positive=True))
         if self.law == "p" and (self.ki or self.kd):
             raise InvalidInput(f"law 'p' takes no ki/kd (got ki={self.ki}, kd={self.kd}); use 'pi' or 'pid'")
         if self.law == "pi" and self.kd:
@@ -141,10 +138,10 @@ class ErrorFeedback:
         law: FeedbackLaw | None = None,
         scale: np.ndarray | None = None,
     ):
+        from .._checks import check_number
+
         check_choice("reading", reading, READINGS)
-        ok = isinstance(gain, (int, float, np.integer, np.floating)) and not isinstance(gain, bool)
-        if not ok or not np.isfinite(gain):
-            raise InvalidInput(f"feedback gain={gain!r} must be a finite number")
+        gain = check_number(gain, "feedback gain")
         if law is not None and not isinstance(law, FeedbackLaw):
             raise InvalidInput(f"law must be a FeedbackLaw, got {type(law).__name__}")
         self.upper = upper

@@ -7,10 +7,20 @@ safetensors format (no pickle anywhere), and ``<name>.json``, the sidecar: ``for
 ``epoch``, ``val_loss``, ``efb_pin_version``, ``torch_version`` and a few more. A few
 sidecar fields are also in the safetensors metadata so that a mismatched pair is detected.
 A training's run folder (:mod:`efb_pin.learning.train`) holds ``best.*`` and ``last.*``.
+
+Binding: every sidecar written by :func:`save_checkpoint` holds ``run_id`` (a hash of the
+training's identity: everything in the sidecar that is not per-checkpoint — data, settings,
+seed, versions) and ``weights_sha256`` (the SHA-256 of its weights file); ``run_id`` is in
+the weights' metadata too. A pair whose weights and sidecar come from different runs, or
+a run folder whose ``best.*`` and ``last.*`` do, is refused. A run folder whose
+``last.json`` has not reached the recipe's last epoch is an unfinished (interrupted)
+training: refused unless ``allow_unfinished=True``. Weights files are byte-identical for
+identical runs (metadata in sorted order) and get the same permissions as the sidecars.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 from pathlib import Path
@@ -18,14 +28,22 @@ from pathlib import Path
 import torch
 from torch import nn
 
-from .._io import atomic_path, check_writable, write_text_atomic
-from ..errors import CheckpointError, InvalidInput, check_choice
+from .._checks import short_repr
+from .._io import check_writable, write_bytes_atomic, write_text_atomic
+from ..errors import CheckpointError, EfbPinError, InvalidInput, UnfinishedRun, check_choice
 from ..state import STATE_DIM
 from .dataset import UPPER_CONTENTS, Normalizer
 from .lower_layer import LowerLayer
 from .models import MODEL_KINDS, make_model
 
-__all__ = ["CHECKPOINT_FORMAT", "CHECKPOINT_VERSION", "load_lower_layer", "save_checkpoint"]
+__all__ = [
+    "CHECKPOINT_FORMAT",
+    "CHECKPOINT_VERSION",
+    "load_lower_layer",
+    "run_identity",
+    "run_status",
+    "save_checkpoint",
+]
 
 CHECKPOINT_FORMAT = "efb_pin.lower_layer"
 CHECKPOINT_VERSION = 2
@@ -33,16 +51,51 @@ CHECKPOINT_VERSION = 2
 steps); version-1 checkpoints were trained on the next-step input and are refused."""
 
 
+#: Sidecar keys that differ between the checkpoints of one run (the rest is the run's identity).
+PER_CHECKPOINT_KEYS = ("epoch", "train_loss", "val_loss", "which", "run_id", "weights_sha256")
+_META_KEYS = ("format", "model", "upper", "epoch")
+
+
+def run_identity(sidecar: dict) -> str:
+    """The identity of the training a sidecar belongs to: a hash of every key except the
+    per-checkpoint ones (:data:`PER_CHECKPOINT_KEYS`), i.e. data hashes, settings, seed,
+    thread count and versions. Two checkpoints of one run share it."""
+    base = {k: v for k, v in sidecar.items() if k not in PER_CHECKPOINT_KEYS}
+    text = json.dumps(base, sort_keys=True, allow_nan=True, default=repr)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def _safetensors_bytes(tensors: dict, metadata: dict) -> bytes:
+    """The safetensors file of ``tensors`` with its header in one fixed order.
+
+    ``safetensors`` writes the metadata in hash-map order, which changes from process to
+    process: identical runs then gave different bytes. The header is re-serialised here with
+    sorted keys (the tensor data is untouched)."""
+    from safetensors.torch import save
+
+    raw = save(tensors, metadata=metadata)
+    n = int.from_bytes(raw[:8], "little")
+    header = json.loads(raw[8 : 8 + n])
+    meta = header.pop("__metadata__", None)
+    ordered: dict = {}
+    if meta is not None:
+        ordered["__metadata__"] = dict(sorted(meta.items()))
+    for key in sorted(header):
+        ordered[key] = header[key]
+    text = json.dumps(ordered, separators=(",", ":"), ensure_ascii=False).encode()
+    text += b" " * (-len(text) % 8)  # the header is padded to 8 bytes, like safetensors does
+    return len(text).to_bytes(8, "little") + text + raw[8 + n :]
+
+
 def save_checkpoint(
     path: str | os.PathLike, model: nn.Module, sidecar: dict, overwrite: bool = False
 ) -> Path:
     """Write ``model``'s weights to ``path`` (.safetensors) and ``sidecar`` beside it (.json).
 
-    Both are written atomically; a few sidecar fields are also copied into the
-    safetensors metadata so that a mismatched pair is detected on load.
+    Both are written atomically (weights first). The sidecar written also holds ``run_id``
+    (:func:`run_identity`) and ``weights_sha256``; ``run_id`` and a few sidecar fields are
+    copied into the safetensors metadata, so that a mismatched pair is detected on load.
     """
-    from safetensors.torch import save_file
-
     p = Path(path)
     if p.suffix != ".safetensors":
         raise InvalidInput(f"checkpoint path {p} must end in .safetensors")
@@ -53,10 +106,18 @@ def save_checkpoint(
         k: v.detach().to("cpu", torch.float32).contiguous().clone()
         for k, v in model.state_dict().items()
     }
-    meta = {k: str(sidecar[k]) for k in ("format", "model", "upper", "epoch")}
-    with atomic_path(p, overwrite) as tmp:
-        save_file(tensors, str(tmp), metadata=meta)
-    write_text_atomic(side, json.dumps(sidecar, indent=2, sort_keys=True) + "\n", overwrite)
+    sidecar = {k: v for k, v in sidecar.items() if k not in ("run_id", "weights_sha256")}
+    run_id = run_identity(sidecar)
+    meta = {k: str(sidecar[k]) for k in _META_KEYS} | {"run_id": run_id}
+    data = _safetensors_bytes(tensors, meta)
+    sidecar["run_id"] = run_id
+    sidecar["weights_sha256"] = hashlib.sha256(data).hexdigest()
+    try:
+        text = json.dumps(sidecar, indent=2, sort_keys=True, allow_nan=False) + "\n"
+    except ValueError as exc:
+        raise InvalidInput(f"the sidecar of {p} holds a non-finite number: {exc}") from exc
+    write_bytes_atomic(p, data, overwrite)
+    write_text_atomic(side, text, overwrite)
     return p
 
 
@@ -86,11 +147,85 @@ def _read_sidecar(path: Path) -> dict:
     ]
     if missing:
         raise CheckpointError(f"checkpoint sidecar {path} lacks the keys {missing}")
+    for key in ("d_in", "d_out", "hidden", "epoch"):
+        v = cfg[key]
+        if isinstance(v, bool) or not isinstance(v, int) or v < (0 if key == "epoch" else 1):
+            low = 0 if key == "epoch" else 1
+            raise CheckpointError(
+                f"checkpoint sidecar {path} has {key}={short_repr(v)}; expected an integer >= {low}"
+            )
+    for key in ("model", "upper"):
+        if not isinstance(cfg[key], str):
+            raise CheckpointError(
+                f"checkpoint sidecar {path} has {key}={short_repr(cfg[key])}; expected a string"
+            )
+    if "recipe" in cfg:
+        from ..presets import Recipe
+
+        try:
+            if not isinstance(cfg["recipe"], dict):
+                raise InvalidInput(f"expected a JSON object, got {short_repr(cfg['recipe'])}")
+            Recipe.from_dict(cfg["recipe"])
+        except (EfbPinError, TypeError, ValueError, KeyError) as exc:
+            raise CheckpointError(f"checkpoint sidecar {path} has an invalid recipe: {exc}") from exc
+    for key in ("run_id", "weights_sha256"):
+        if key in cfg and not isinstance(cfg[key], str):
+            raise CheckpointError(
+                f"checkpoint sidecar {path} has {key}={short_repr(cfg[key])}; expected a string"
+            )
     return cfg
 
 
+def _recipe_epochs(cfg: dict) -> int | None:
+    r = cfg.get("recipe")
+    e = r.get("epochs") if isinstance(r, dict) else None
+    return e if isinstance(e, int) and not isinstance(e, bool) else None
+
+
+def run_status(run_dir: str | os.PathLike) -> dict:
+    """What a run folder holds, without loading weights: ``{"finished": bool, "epoch": int
+    | None, "epochs": int | None, "reason": str}`` (``reason`` says why it is unfinished).
+
+    Finished: ``best.*`` and ``last.*`` are there, both sidecars belong to one run
+    (:func:`run_identity`), and ``last.json`` reached the recipe's epochs. Raises
+    :class:`~efb_pin.errors.CheckpointError` for a folder that mixes two runs' files."""
+    d = Path(run_dir)
+    out = {"finished": False, "epoch": None, "epochs": None, "reason": ""}
+    missing = [n for n in ("best.safetensors", "best.json", "last.safetensors", "last.json")
+               if not (d / n).is_file()]
+    if missing:
+        out["reason"] = f"it lacks {', '.join(missing)}"
+        if (d / "last.json").is_file():
+            last = _read_sidecar(d / "last.json")
+            out.update(epoch=last["epoch"], epochs=_recipe_epochs(last))
+        return out
+    best, last = _read_sidecar(d / "best.json"), _read_sidecar(d / "last.json")
+    if run_identity(best) != run_identity(last):
+        raise CheckpointError(
+            f"run folder {d} mixes two runs: best.json (run {run_identity(best)}) and last.json "
+            f"(run {run_identity(last)}) differ in their data or settings; train it again "
+            "into an empty folder"
+        )
+    return _status_of_last(last)
+
+
+def _status_of_last(last: dict) -> dict:
+    epochs = _recipe_epochs(last)
+    out = {"finished": False, "epoch": last["epoch"], "epochs": epochs, "reason": ""}
+    if epochs is None:
+        out["reason"] = "its last.json records no recipe epochs"
+    elif last["epoch"] != epochs:
+        out["reason"] = f"its last epoch is {last['epoch']} of {epochs}"
+    else:
+        out["finished"] = True
+    return out
+
+
 def load_lower_layer(
-    path: str | os.PathLike, expect_model: str | None = None, expect_upper: str | None = None
+    path: str | os.PathLike,
+    expect_model: str | None = None,
+    expect_upper: str | None = None,
+    allow_unfinished: bool = False,
 ) -> LowerLayer:
     """Load a checkpoint as a run-time :class:`LowerLayer`.
 
@@ -98,8 +233,11 @@ def load_lower_layer(
     file with its ``.json`` sidecar beside it. ``expect_model`` / ``expect_upper``, when
     given, must match the checkpoint's model kind / upper content. Raises
     :class:`~efb_pin.errors.CheckpointError` for a missing or corrupted file, a wrong
-    format or version, a mismatch with the expectations, or tensors whose names or
-    shapes differ from a freshly built model's.
+    format or version, a mismatch with the expectations, weights and sidecar of different
+    runs, a run folder mixing two runs, or tensors whose names or shapes differ from a
+    freshly built model's; :class:`~efb_pin.errors.UnfinishedRun` for an interrupted
+    training (the folder's ``last.json`` short of the recipe's epochs; a training being
+    built aside in ``<folder>.partial``) unless ``allow_unfinished``.
     """
     from safetensors import safe_open
 
@@ -108,17 +246,47 @@ def load_lower_layer(
     if expect_upper is not None:
         check_choice("expect_upper", expect_upper, UPPER_CONTENTS)
     p = Path(path)
-    if p.is_dir():
+    try:
+        is_dir = p.is_dir()
+    except (OSError, ValueError) as exc:
+        raise CheckpointError(f"checkpoint path {short_repr(str(p))} is not usable: {exc}") from None
+    if is_dir:
         weights = p / "best.safetensors"
     elif p.suffix == ".safetensors":
         weights = p
     else:
+        hint = ""
+        if not p.exists():
+            from .._io import partial_dir
+
+            if partial_dir(p).is_dir():
+                hint = (f"; {partial_dir(p)} holds an unfinished training (pass it with "
+                        "allow_unfinished=True / --allow-unfinished to use it)")
         raise CheckpointError(
-            f"checkpoint path {p} is neither a run folder nor a .safetensors file"
+            f"checkpoint path {p} is neither a run folder nor a .safetensors file{hint}"
         )
     if not weights.is_file():
         raise CheckpointError(f"checkpoint file {weights} does not exist")
     cfg = _read_sidecar(weights.with_suffix(".json"))
+    folder = weights.parent
+    status = None  # a lone pair (no last.json beside it) cannot tell, and is taken as it is
+    if is_dir:
+        status = run_status(folder)  # refuses a folder mixing two runs
+    elif (folder / "last.json").is_file():
+        last = cfg if weights.name == "last.safetensors" else _read_sidecar(folder / "last.json")
+        if run_identity(last) != run_identity(cfg):
+            raise CheckpointError(
+                f"{weights} and {folder / 'last.json'} belong to different runs (their data or "
+                "settings differ): the folder mixes two trainings"
+            )
+        status = _status_of_last(last)
+    if status is not None and not status["finished"]:
+        if not allow_unfinished:
+            raise UnfinishedRun(
+                f"{folder} holds an unfinished training ({status['reason']}): it was "
+                "interrupted or is still running. Pass allow_unfinished=True "
+                "(--allow-unfinished) to use its weights anyway"
+            )
     kind, upper = cfg["model"], cfg["upper"]
     if kind not in MODEL_KINDS or upper not in UPPER_CONTENTS:
         raise CheckpointError(
@@ -143,15 +311,30 @@ def load_lower_layer(
         raise CheckpointError(
             f"checkpoint file {weights} is corrupted or unreadable: {exc}"
         ) from exc
-    for key in ("format", "model", "upper", "epoch"):
+    for key in _META_KEYS:
         if meta.get(key) != str(cfg[key]):
             raise CheckpointError(
                 f"{weights} and its sidecar disagree on {key}: weights say {meta.get(key)!r}, "
                 f"sidecar says {cfg[key]!r}"
             )
+    if meta.get("run_id") != cfg.get("run_id"):
+        raise CheckpointError(
+            f"{weights} and its sidecar come from different runs: weights say "
+            f"run_id={meta.get('run_id')!r}, sidecar says run_id={cfg.get('run_id')!r}"
+        )
+    if "weights_sha256" in cfg:
+        digest = hashlib.sha256(weights.read_bytes()).hexdigest()
+        if digest != cfg["weights_sha256"]:
+            raise CheckpointError(
+                f"{weights} is not the weights file its sidecar was written with (SHA-256 "
+                f"{digest[:12]}..., sidecar says {str(cfg['weights_sha256'])[:12]}...): the pair "
+                "comes from different runs or epochs, or the file was changed"
+            )
+    if int(cfg["hidden"]) > 100_000:
+        raise CheckpointError(f"{weights}: sidecar hidden={cfg['hidden']} is implausibly large")
     try:
         net = make_model(kind, d_in, 2 * STATE_DIM, int(cfg["hidden"]))
-    except InvalidInput as exc:
+    except (InvalidInput, RuntimeError, ValueError) as exc:
         raise CheckpointError(f"{weights}: cannot build the model of its sidecar: {exc}") from exc
     expected = {k: tuple(v.shape) for k, v in net.state_dict().items()}
     found = {k: tuple(v.shape) for k, v in tensors.items()}
@@ -170,7 +353,9 @@ def load_lower_layer(
         raise CheckpointError(f"{weights}: tensors {bad} are not finite float32")
     net.load_state_dict(tensors, strict=True)
     try:
+        if not isinstance(cfg["normalizer"], dict):
+            raise InvalidInput(f"expected a JSON object, got {short_repr(cfg['normalizer'])}")
         norm = Normalizer.from_dict(cfg["normalizer"])
-    except (InvalidInput, TypeError) as exc:
+    except (EfbPinError, TypeError, ValueError) as exc:
         raise CheckpointError(f"{weights}: the sidecar's normalizer is invalid: {exc}") from exc
     return LowerLayer(net, norm, upper, cfg)

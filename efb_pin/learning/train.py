@@ -9,6 +9,15 @@ A run folder holds::
 
 The checkpoint pairs (weights + JSON sidecar) are written and read back by
 :mod:`efb_pin.learning.checkpoint`.
+
+The folder is built aside, in ``<run folder>.partial`` (:data:`PARTIAL_SUFFIX`): during the
+training it holds ``best.*`` as they improve and, every 50 epochs, ``last.*`` and
+``history.json`` (so a progress display reads ``<run folder>.partial/last.json``); at the
+end ``last.json`` of the final epoch is written last and the folder is renamed into place
+whole (exchanged with the old one under ``overwrite``). The run folder is therefore
+absent, the old complete run or the new complete run, never a mix. An interrupted
+training leaves its ``.partial`` folder (loadable with ``allow_unfinished=True``); the next
+training into the same run folder replaces it.
 """
 
 from __future__ import annotations
@@ -26,10 +35,11 @@ import torch
 from torch import nn
 from tqdm import tqdm
 
-from .._io import atomic_path, check_writable, write_text_atomic
+from .._checks import check_seed
+from .._io import PARTIAL_SUFFIX, StagedDir, atomic_path, check_output_dir, write_text_atomic
 from .._version import __version__
 from ..recording import Demonstration
-from ..errors import InvalidInput, check_choice
+from ..errors import InvalidInput, TrainingDiverged, check_choice
 from ..presets import Recipe
 from ..state import STATE_DIM
 from .checkpoint import CHECKPOINT_FORMAT, CHECKPOINT_VERSION, save_checkpoint
@@ -45,9 +55,12 @@ from .lower_layer import LowerLayer
 from .models import MODEL_KINDS, make_model
 
 __all__ = [
+    "PARTIAL_SUFFIX",
+    "PRECISIONS",
     "RUN_FILES",
     "TRAINING_VERSION",
     "TrainResult",
+    "bfloat16_supported",
     "train_lower_layer",
     "validation_loss",
 ]
@@ -143,6 +156,31 @@ def _plot_losses(path: Path, history: dict, title: str, overwrite: bool) -> None
         fig.savefig(tmp, format="png", dpi=100)
 
 
+PRECISIONS = ("float32", "bfloat16")
+"""Training precisions of :func:`train_lower_layer`."""
+
+
+def bfloat16_supported() -> bool:
+    """Whether this CPU multiplies bfloat16 in hardware (AVX-512 BF16 or AMX), so that
+    ``precision="bfloat16"`` is worth it."""
+    cpu = getattr(torch, "cpu", None)
+    checks = ("_is_amx_tile_supported", "_is_avx512_bf16_supported")
+    return any(bool(getattr(cpu, name, lambda: False)()) for name in checks)
+
+
+def _autocast(precision: str):
+    """None for float32, else a factory of the CPU autocast context of ``precision``."""
+    check_choice("precision", precision, PRECISIONS)
+    if precision == "float32":
+        return None
+    if not bfloat16_supported():
+        raise InvalidInput(
+            f"precision={precision!r} needs a CPU that multiplies bfloat16 (AVX-512 BF16 or "
+            "AMX); this one does not: train in float32"
+        )
+    return lambda: torch.autocast("cpu", dtype=torch.bfloat16)
+
+
 def train_lower_layer(
     train_demos: Sequence[Demonstration],
     val_demos: Sequence[Demonstration],
@@ -154,6 +192,7 @@ def train_lower_layer(
     progress: bool = True,
     overwrite: bool = False,
     threads: int | None = None,
+    precision: str = "float32",
 ) -> TrainResult:
     """Train a lower layer on ``train_demos``, selecting the epoch by ``val_demos``.
 
@@ -163,8 +202,16 @@ def train_lower_layer(
     LSTM over whole sequences from a zero state. Deterministic for a given ``seed`` and
     thread count: ``threads`` (recorded in the sidecar) sets torch's intra-op threads for
     the training and restores them afterwards; None keeps the caller's setting. With
-    ``out_dir``, writes the run files listed in the module docstring; existing ones are
-    refused before training starts unless ``overwrite``.
+    ``out_dir``, writes the run folder described in the module docstring (built aside and
+    renamed into place whole); an existing non-empty folder is refused before training
+    starts unless ``overwrite``, and so is a folder holding other files than a run's.
+
+    ``precision`` (one of :data:`PRECISIONS`): ``"float32"`` (the default, what every stored
+    training used), or ``"bfloat16"``, which runs the forward pass under CPU autocast to
+    bfloat16 (weights, optimiser and loss stay float32; validation and the saved network are
+    float32), on CPUs whose matrix units multiply bfloat16 (:func:`bfloat16_supported`), where
+    the MLP recipe trains about twice as fast (``benchmarks/bench_learning.py``). The
+    sidecar records a precision other than float32.
     """
     if threads is not None and (
         isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) or threads < 1
@@ -175,24 +222,25 @@ def train_lower_layer(
         torch.set_num_threads(int(threads))
     try:
         return _train(
-            train_demos, val_demos, model, upper, recipe, seed, out_dir, progress, overwrite
+            train_demos, val_demos, model, upper, recipe, seed, out_dir, progress, overwrite,
+            precision,
         )
     finally:
         torch.set_num_threads(prev_threads)
 
 
-def _train(train_demos, val_demos, model, upper, recipe, seed, out_dir, progress, overwrite):
+def _train(train_demos, val_demos, model, upper, recipe, seed, out_dir, progress, overwrite,
+           precision="float32"):
     """The training itself; see :func:`train_lower_layer`."""
     check_choice("model", model, MODEL_KINDS)
+    autocast = _autocast(precision)
     check_choice("upper", upper, UPPER_CONTENTS)
     if not isinstance(recipe, Recipe):
         raise InvalidInput(f"recipe must be a Recipe, got {type(recipe).__name__}")
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
-        raise InvalidInput(f"seed must be an int, got {seed!r}")
+    seed = check_seed(seed, minimum=-(2**63))  # torch's range
     out = Path(out_dir) if out_dir is not None else None
-    if out is not None:
-        for name in RUN_FILES:
-            check_writable(out / name, overwrite)
+    if out is not None:  # before any work: a bad folder is found now, not after the training
+        check_output_dir(out, overwrite, RUN_FILES, "run folder")
 
     train_demos, val_demos = list(train_demos), list(val_demos)
     train, val, norm = build_dataset(train_demos, val_demos, upper, recipe)
@@ -222,6 +270,7 @@ def _train(train_demos, val_demos, model, upper, recipe, seed, out_dir, progress
         "timing": recipe.timing.to_dict(),
         "torch_threads": torch.get_num_threads(),
         "training_version": TRAINING_VERSION,
+        **({} if precision == "float32" else {"precision": precision}),
         "efb_pin_version": __version__,
         "torch_version": torch.__version__,
     }
@@ -238,19 +287,24 @@ def _train(train_demos, val_demos, model, upper, recipe, seed, out_dir, progress
         written.add(name)
         return overwrite or was
 
+    stage = work = None
+    if out is not None:
+        stage = StagedDir(out, overwrite, RUN_FILES, "run folder")
+        work = stage.path
+
     def save(name: str, sidecar: dict) -> None:
-        assert out is not None
+        assert work is not None
         save_checkpoint(
-            out / f"{name}.safetensors",
+            work / f"{name}.safetensors",
             net,
             sidecar,
             overwrite=ow(f"{name}.safetensors") | ow(f"{name}.json"),
         )
 
     def save_history() -> None:
-        assert out is not None
+        assert work is not None
         write_text_atomic(
-            out / "history.json", json.dumps(history, indent=1) + "\n", ow("history.json")
+            work / "history.json", json.dumps(history, indent=1) + "\n", ow("history.json")
         )
 
     best_state = copy.deepcopy(net.state_dict())
@@ -280,7 +334,12 @@ def _train(train_demos, val_demos, model, upper, recipe, seed, out_dir, progress
             total = 0.0
             for start in range(0, n, bs):
                 idx = perm[start : start + bs]
-                pred, _ = net(noisy[idx])
+                if autocast is None:
+                    pred, _ = net(noisy[idx])
+                else:  # the forward pass in bfloat16, the loss in float32
+                    with autocast():
+                        pred, _ = net(noisy[idx])
+                    pred = pred.float()
                 loss = nn.functional.mse_loss(pred, train.targets[idx])
                 opt.zero_grad(set_to_none=True)
                 loss.backward()
@@ -289,7 +348,7 @@ def _train(train_demos, val_demos, model, upper, recipe, seed, out_dir, progress
             train_loss = total / n
             val_loss, val_masked = validation_loss(net, val)
             if not math.isfinite(train_loss) or not math.isfinite(val_loss):
-                raise FloatingPointError(
+                raise TrainingDiverged(
                     f"training diverged at epoch {epoch}: train_loss={train_loss}, val_loss={val_loss}"
                 )
             history["epoch"].append(epoch)
@@ -302,20 +361,24 @@ def _train(train_demos, val_demos, model, upper, recipe, seed, out_dir, progress
                 best_side = _sidecar(base, epoch, train_loss, val_loss, "best")
                 if out is not None:
                     save("best", best_side)
-            if out is not None and (epoch % _SAVE_EVERY == 0 or epoch == recipe.epochs):
+            if out is not None and epoch % _SAVE_EVERY == 0 and epoch != recipe.epochs:
                 save("last", _sidecar(base, epoch, train_loss, val_loss, "last"))
                 save_history()
             bar.set_postfix(train=f"{train_loss:.3g}", val=f"{val_loss:.3g}", best=best_epoch)
+        if stage is not None:  # finish the folder: the final last.json last, then publish
+            save_history()
+            _plot_losses(
+                work / "loss.png", history, f"{model} lower layer, upper = [{upper}]", ow("loss.png")
+            )
+            save("last", _sidecar(base, epoch, train_loss, val_loss, "last"))
+            stage.publish()
     finally:
         if bar is not None:
             bar.close()
+        if stage is not None:
+            stage.release()  # an interrupted training keeps its .partial folder
         torch.use_deterministic_algorithms(prev_det, warn_only=prev_warn)
         torch.utils.deterministic.fill_uninitialized_memory = prev_fill
-
-    if out is not None:
-        _plot_losses(
-            out / "loss.png", history, f"{model} lower layer, upper = [{upper}]", ow("loss.png")
-        )
     net.load_state_dict(best_state)
     net.eval()
     assert best_side is not None

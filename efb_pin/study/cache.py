@@ -232,7 +232,10 @@ class StudyResult:
             ("angular_mse", "angular error [rad²]", "{:.2e} ± {:.1e}"),
         ):
             a, b = self.without.summary[name], self.with_feedback.summary[name]
-            rows.append((label, fmt.format(a["mean"], a["std"]), fmt.format(b["mean"], b["std"])))
+            rows.append((label, *(("—" if x["mean"] is None else fmt.format(x["mean"], x["std"]))
+                                  for x in (a, b))))
+        rows.append(("diverged trials", *(f"{e.summary['n_diverged']} of {e.summary['n_trials']}"
+                                          for e in (self.without, self.with_feedback))))
         w0 = max(len(r[0]) for r in rows)
         w1 = max(len(r[1]) for r in rows)
         return "\n".join(f"{r[0]:<{w0}}  {r[1]:<{w1}}  {r[2]}" for r in rows)
@@ -280,13 +283,12 @@ def run_study(
 
 
 def result_json(res: StudyResult) -> str:
-    """Both evaluations and the study's settings as JSON text."""
-    return json.dumps(
-        {
-            "info": res.info,
-            "without_feedback": res.without.to_dict(),
-            "with_feedback": res.with_feedback.to_dict(),
-        },
-        indent=2,
-        default=lambda o: o.tolist() if isinstance(o, np.ndarray) else repr(o),
-    )
+    """Both evaluations and the study's settings as strict JSON text (non-finite numbers
+    become null with a flag)."""
+    from .._io import json_text
+
+    return json_text({
+        "info": res.info,
+        "without_feedback": res.without.to_dict(),
+        "with_feedback": res.with_feedback.to_dict(),
+    })

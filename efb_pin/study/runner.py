@@ -281,12 +281,16 @@ class _Progress:
         trains = [t for t in self.running if isinstance(t, TrainTask)]
         if trains:
             t = trains[0]
+            from .._io import partial_dir
+
             run_dir, _ = t.status()
             epoch = 0
-            try:
-                epoch = json.loads((run_dir / "last.json").read_text()).get("epoch", 0)
-            except (OSError, ValueError, TypeError, AttributeError):
-                pass
+            for d in ((partial_dir(run_dir), run_dir) if run_dir is not None else ()):
+                try:  # a training writes into <run_dir>.partial until it is finished
+                    epoch = json.loads((d / "last.json").read_text()).get("epoch", 0)
+                    break
+                except (OSError, ValueError, TypeError, AttributeError):
+                    continue
             self.sub.reset(total=t.epochs)
             self.sub.update(epoch)
             self.sub.set_description(t.label[:50])

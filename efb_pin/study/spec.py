@@ -43,6 +43,7 @@ from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 from ..operator.characters import SUPPORTED_CHARACTERS
+from .._checks import check_number
 from ..errors import InvalidInput, check_choice
 from ..hierarchy.error_feedback import READINGS
 from ..hierarchy.upper_layer import TIMINGS
@@ -132,26 +133,16 @@ class RunVariant:
             raise InvalidInput(f"run.feedback={self.feedback!r} must be true or false")
         check_choice("run.reading", self.reading, READINGS)
         check_choice("run.timing", self.timing, ("train", *TIMINGS))
-        g = self.gain
-        if isinstance(g, bool) or not isinstance(g, (int, float)) or not (g == g) or abs(g) == float("inf"):
-            raise InvalidInput(f"run.gain={g!r} must be a finite number")
-        object.__setattr__(self, "gain", float(g))
+        object.__setattr__(self, "gain", check_number(self.gain, "run.gain"))
         from ..hierarchy.error_feedback import FeedbackLaw
 
         law = FeedbackLaw(self.law, kp=self.gain, ki=self.ki, kd=self.kd)  # validates
         object.__setattr__(self, "ki", law.ki)
         object.__setattr__(self, "kd", law.kd)
-        for name in ("noise_scale", "push_force", "push_duration", "board_offset", "torque_scale"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or v != v or abs(v) == float("inf"):
-                raise InvalidInput(f"run.{name}={v!r} must be a finite number")
-            object.__setattr__(self, name, float(v))
-        if self.noise_scale < 0 or self.push_force < 0 or self.push_duration < 0 or self.torque_scale <= 0:
-            raise InvalidInput(
-                f"run: noise_scale={self.noise_scale}, push_force={self.push_force} and "
-                f"push_duration={self.push_duration} must be >= 0, torque_scale="
-                f"{self.torque_scale} > 0"
-            )
+        for name, kw in (("noise_scale", {"minimum": 0}), ("push_force", {"minimum": 0}),
+                         ("push_duration", {"minimum": 0}), ("board_offset", {}),
+                         ("torque_scale", {"positive": True})):
+            object.__setattr__(self, name, check_number(getattr(self, name), f"run.{name}", **kw))
 
     @property
     def label(self) -> str:
