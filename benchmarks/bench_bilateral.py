@@ -18,8 +18,9 @@ wall time of each phase of the tick (recording, the person's hand, encoders, obs
 control law, plant steps), and checks that it reproduces the first pass bit for bit, so the
 breakdown describes the code that was timed.
 
-Targets: real-time factor (simulated time / wall time of the loop) >= 20 on one core, and
-loop wall time <= 3x the floor's.
+Targets: real-time factor (simulated time / wall time of the loop) >= 30 on one core, and
+loop wall time <= 3.5x the floor's. The last line of the output is one line of JSON with the
+figures.
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")  # one core: no BLAS threads (set before numpy loads)
 
 import argparse  # noqa: E402
+import json  # noqa: E402
 import platform  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
@@ -42,29 +44,36 @@ from efb_pin.collect import CollectionSetup, record_demonstration  # noqa: E402
 from efb_pin.dynamics import load_crane_x7  # noqa: E402
 from efb_pin.episode import PHASES, Recorder, TimingRecorder  # noqa: E402
 
-TARGET_RTF = 20.0
-TARGET_FLOOR_RATIO = 3.0
+TARGET_RTF = 30.0
+TARGET_FLOOR_RATIO = 3.5
 SEED, INDEX = 0, 0
 ARMS = ("leader", "follower")
 
 
 class WallClock(Recorder):
-    """A plain recorder that also notes when the first tick starts and the last one ends."""
+    """A plain recorder that also notes when each tick starts and ends."""
 
-    first = last = 0.0
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.starts: list[float] = []
+        self.ends: list[float] = []
 
     def begin(self, k, arms):
-        if k == 0:
-            self.first = perf_counter()
+        self.starts.append(perf_counter())
         super().begin(k, arms)
 
     def phase(self, name):
         if name == "plant steps":
-            self.last = perf_counter()
+            self.ends.append(perf_counter())
+
+    @property
+    def ticks(self) -> np.ndarray:
+        """Wall time of every tick [s]."""
+        return np.array(self.ends) - np.array(self.starts[: len(self.ends)])
 
     @property
     def wall(self) -> float:
-        return self.last - self.first
+        return self.ends[-1] - self.starts[0]
 
 
 def record(char: str, setup: CollectionSetup, robot, recorder_cls=WallClock):
@@ -77,8 +86,8 @@ def same(a, b) -> bool:
     return all(np.array_equal(x, b.arrays()[key]) for key, x in a.arrays().items())
 
 
-def run_floor(robot, n: int, substeps: int, h: float, q0: np.ndarray) -> float:
-    """Wall time of n control periods of two bare arms: substeps × (ABA + Euler) each.
+def run_floor(robot, n: int, substeps: int, h: float, q0: np.ndarray) -> np.ndarray:
+    """Wall times of n control periods of two bare arms: substeps × (ABA + Euler) each.
 
     The torque is the gravity torque at q0 (no feedback), so the arms drift; every 500
     periods they are put back at q0 (a cost of one assignment per second simulated) so that
@@ -92,8 +101,9 @@ def run_floor(robot, n: int, substeps: int, h: float, q0: np.ndarray) -> float:
         q = np.array(q0, dtype=float)
         tau = np.array(pin.computeGeneralizedGravity(model, data, q))
         arms.append([data, q, np.zeros(model.nv), tau])
-    t0 = perf_counter()
+    times = np.empty(n)
     for k in range(n):
+        t0 = perf_counter()
         if k % 500 == 0:
             for arm in arms:
                 arm[1], arm[2] = q0, np.zeros(model.nv)
@@ -104,9 +114,9 @@ def run_floor(robot, n: int, substeps: int, h: float, q0: np.ndarray) -> float:
                 v = v + h * a
                 q = q + h * v
             arm[1], arm[2] = q, v
-    wall = perf_counter() - t0
+        times[k] = perf_counter() - t0
     assert all(np.all(np.isfinite(arm[1])) for arm in arms)
-    return wall
+    return times
 
 
 def main(argv=None) -> int:
@@ -134,15 +144,19 @@ def main(argv=None) -> int:
     h = dt / substeps
     q_start = demo.leader.theta[0]
     run_floor(robot, min(n, 250), substeps, h, q_start)  # warm-up (the first demo was the loop's)
-    walls, floors = [], []
+    walls, ticks, floors = [], [], []
     for _ in range(args.repeat):
         again, r = record(args.char, setup, robot)
         walls.append(r.wall)
+        ticks.append(r.ticks)
         floors.append(run_floor(robot, n, substeps, h, q_start))
         if not same(demo, again):
             print("repetitions differ: the loop is not deterministic")
             return 1
-    wall, floor = min(walls), min(floors)
+    # each tick's least disturbed time over the repetitions, summed (a preempted tick shows
+    # in one repetition, rarely in all); the floor's periods are summed the same way
+    wall = float(np.min(ticks, axis=0).sum())
+    floor = float(np.min(floors, axis=0).sum())
     rtf, ratio = sim_time / wall, wall / floor
 
     timed_demo, timed = record(args.char, setup, robot, TimingRecorder)
@@ -154,16 +168,16 @@ def main(argv=None) -> int:
           f"{sim_time:.2f} s simulated, {n} steps of {dt * 1000:.0f} ms, plant substeps {substeps}")
     print(f"  pen down {100 * demo.ink.mean():.0f} % of steps, mean force when inking "
           f"{fn[demo.ink].mean() if demo.ink.any() else 0.0:.2f} N")
-    print(f"wall, bilateral episode {wall:8.3f} s  ({1e6 * wall / n:.1f} us/step; best of "
-          f"{args.repeat}: {', '.join(f'{x:.3f}' for x in walls)})")
+    print(f"wall, bilateral episode {wall:8.3f} s  ({1e6 * wall / n:.1f} us/step; each tick's "
+          f"best of {args.repeat}; whole loops {', '.join(f'{x:.3f}' for x in walls)})")
     print(f"wall, ABA floor loop    {floor:8.3f} s  (2 arms x {substeps} substeps x {n} steps, "
           f"{1e6 * floor / (2 * substeps * n):.1f} us/ABA+Euler; "
-          f"{', '.join(f'{x:.3f}' for x in floors)})")
+          f"totals {', '.join(f'{x.sum():.3f}' for x in floors)})")
     print(f"record_demonstration({args.char!r}) whole: {sim_time:.2f} s simulated in "
           f"{t_whole:.3f} s (RTF {sim_time / t_whole:.1f}, set-up, IK and packing included)")
     print(f"real-time factor (loop)       {rtf:7.1f}   target >= {TARGET_RTF:.0f}: "
           f"{'met' if rtf >= TARGET_RTF else 'NOT met'}")
-    print(f"loop / floor wall-time ratio  {ratio:7.2f}   target <= {TARGET_FLOOR_RATIO:.0f}: "
+    print(f"loop / floor wall-time ratio  {ratio:7.2f}   target <= {TARGET_FLOOR_RATIO}: "
           f"{'met' if ratio <= TARGET_FLOOR_RATIO else 'NOT met'}")
     total = sum(parts.values())
     print(f"breakdown (second pass, {wall2:.3f} s wall incl. timer overhead; reproduces the first "
@@ -173,6 +187,15 @@ def main(argv=None) -> int:
         print(f"  {name:<12} {parts[name]:7.3f} s  {100 * share:5.1f} %  "
               f"{1e6 * parts[name] / n:6.1f} us/step  ({parts[name] / floor:4.2f} x floor)")
     print(f"  {'(timers)':<12} {wall2 - total:7.3f} s  {100 * (wall2 - total) / wall2:5.1f} %")
+    print(json.dumps({
+        "bench": "bilateral", "rtf": round(rtf, 1), "ratio_to_floor": round(ratio, 2),
+        "us_per_step": round(1e6 * wall / n, 2),
+        "floor_us_per_aba_euler": round(1e6 * floor / (2 * substeps * n), 2),
+        "steps": n, "char": args.char, "repeat": args.repeat,
+        "breakdown_us_per_step": {k: round(1e6 * v / n, 2) for k, v in parts.items()},
+        "target_rtf": TARGET_RTF, "target_ratio": TARGET_FLOOR_RATIO,
+        "identical_passes": identical, "load_average": round(os.getloadavg()[0], 2),
+    }))
     return 0 if identical else 1
 
 

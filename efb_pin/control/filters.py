@@ -42,11 +42,14 @@ def _gains(cutoff, n: int | None) -> np.ndarray:
 class LowPass:
     """First-order low-pass g/(s+g), one per channel.
 
+    The samples may carry leading batch axes, (..., n) (e.g. (B, n) for B arms run in
+    lockstep): every row is filtered alone, with the same bits as a filter of its own.
+
     Args:
         cutoff: g [rad/s], scalar or shape (n,).
         dt: Sampling period [s].
         n: Number of channels.
-        initial: Initial output, shape (n,) (default zero).
+        initial: Initial output, shape (n,) or (..., n) (default zero).
     """
 
     def __init__(self, cutoff, dt: float, n: int, initial: np.ndarray | None = None):
@@ -62,9 +65,14 @@ class LowPass:
         self.y = np.array(initial, dtype=float)
 
     def __call__(self, u: np.ndarray) -> np.ndarray:
-        """Filter one sample u, shape (n,); returns the new output (n,)."""
+        """Filter one sample u, shape (n,) or (..., n); returns the new output."""
         self.y = self.a * self.y + self.b * u
         return self.y
+
+    def select(self, rows) -> None:
+        """Keep only the batch rows ``rows`` (an index or mask of the leading axis)."""
+        if self.y.ndim > 1:
+            self.y = self.y[rows]
 
 
 class PseudoDerivative:
@@ -76,20 +84,27 @@ class PseudoDerivative:
     """
 
     def __init__(self, cutoff, dt: float, theta0: np.ndarray):
-        theta0 = np.array(theta0, dtype=float)
-        self.lowpass = LowPass(cutoff, dt, theta0.size)
+        theta0 = np.array(theta0, dtype=float)  # (n,) or (B, n): B arms in lockstep
+        self.lowpass = LowPass(cutoff, dt, theta0.shape[-1])
         self.prev = theta0
         self.inv_dt = 1.0 / float(dt)
+        self._inv_dt = np.full(theta0.shape[-1], self.inv_dt)  # array·array: cheaper, same bits
 
     def reset(self, theta0: np.ndarray) -> None:
         self.prev = np.array(theta0, dtype=float)
         self.lowpass.reset(np.zeros_like(self.prev))
 
     def __call__(self, theta: np.ndarray) -> np.ndarray:
-        """Velocity estimate [rad/s], (n,), from the new angle sample [rad], (n,)."""
-        diff = (theta - self.prev) * self.inv_dt
+        """Velocity estimate [rad/s], (n,), from the new angle sample [rad], (n,) (or both
+        (B, n))."""
+        diff = (theta - self.prev) * self._inv_dt
         self.prev = theta
         return self.lowpass(diff)
+
+    def select(self, rows) -> None:
+        """Keep only the batch rows ``rows``."""
+        self.prev = self.prev[rows]
+        self.lowpass.select(rows)
 
 
 def offline_lowpass(x: np.ndarray, cutoff: float, dt: float, zero_phase: bool) -> np.ndarray:

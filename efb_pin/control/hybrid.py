@@ -36,13 +36,19 @@ class HybridController:
     :meth:`command` with the partner's state; the command is saturated at the torque limits
     and remembered as the torque the observers see at the next step.
 
+    Batched: with ``theta0`` of shape (B, 7) the controller drives B arms in lockstep (every
+    signal then has shape (B, 7)), each row with the same bits as a controller of its own;
+    :meth:`select` drops rows (arms that stopped).
+
     Args:
         robot: The exact model.  gains: A :class:`ControlGains` preset.
-        theta0: Initial angles [rad], (7,) (velocity zero, DOB at the gravity torque here).
+        theta0: Initial angles [rad], (7,) or (B, 7) (velocity zero, DOB at the gravity
+            torque here).
     """
 
     def __init__(self, robot: RobotModel, gains: ControlGains, theta0: np.ndarray):
-        theta0 = check_array(theta0, "theta0", (robot.nq,))
+        theta0 = np.asarray(theta0)
+        theta0 = check_array(theta0, "theta0", (robot.nq,) if theta0.ndim < 2 else ("B", robot.nq))
         if gains.kp.shape != (robot.nv,):
             raise InvalidInput(f"gains {gains.name!r} are for {gains.kp.size} joints, robot has {robot.nv}")
         self.robot = robot
@@ -50,7 +56,11 @@ class HybridController:
         self.Jn = np.array(robot.nominal_inertia)
         dt = gains.dt
         self.diff = PseudoDerivative(gains.cutoff, dt, theta0)
-        g0 = np.array(pin.computeGeneralizedGravity(robot.model, robot.model.createData(), theta0))
+        data = robot.model.createData()
+        if theta0.ndim == 1:
+            g0 = np.array(pin.computeGeneralizedGravity(robot.model, data, theta0))
+        else:
+            g0 = np.array([pin.computeGeneralizedGravity(robot.model, data, t) for t in theta0])
         self.dob = DisturbanceObserver(self.Jn, gains.cutoff, dt, g0)
         self.rfob = ReactionForceObserver(robot, self.Jn, gains.cutoff, dt)
         self.tau_ref = g0.copy()
@@ -64,13 +74,29 @@ class HybridController:
             if not 0 <= lock < robot.nv:
                 raise InvalidInput(f"locked_joint={lock} out of range 0..{robot.nv - 1}")
             self.mask[lock] = 0.0
-        self.state = ArmState(theta0.copy(), np.zeros(robot.nv), np.zeros(robot.nv))
+        self.state = ArmState(theta0.copy(), np.zeros_like(theta0), np.zeros_like(theta0))
+        # what the 500 Hz calls would otherwise recompute (the same bits: x·(−1) = −x)
+        self._neg_limit = -self.limit
+        self._neg_half_kf = -1.0 * self.half_kf
+        # the DOB and the RFOB filter τ_ref + J_n g ω alike: one J_n g ω serves both
+        self._shared_jg = bool(np.array_equal(self.dob.Jg, self.rfob.Jg))
+        self._lock = None
+        if lock is not None:
+            g = gains
+            self._lock = (lock, float(self.Jn[lock]), float(g.lock_kp), float(g.locked_angle),
+                          float(g.lock_kd))
 
     def sense(self, theta: np.ndarray) -> ArmState:
         """Update velocity, DOB and RFOB from encoder angles θ [rad], (7,)."""
         omega = self.diff(theta)
-        self.dob.update(self.tau_ref, omega)
-        tau = self.rfob.update(self.tau_ref, theta, omega)
+        if self._shared_jg:
+            jgw = self.dob.Jg * omega
+            filtered = self.tau_ref + jgw
+            self.dob.update_filtered(filtered, jgw)
+            tau = self.rfob.update_filtered(filtered, jgw, theta, omega)
+        else:
+            self.dob.update(self.tau_ref, omega)
+            tau = self.rfob.update(self.tau_ref, theta, omega)
         self.state = ArmState(theta, omega, tau)
         return self.state
 
@@ -90,14 +116,25 @@ class HybridController:
         """
         s = self.state
         tau_p = self.half_jn_kp * (partner_theta - s.theta) + self.half_jn_kd * (partner_omega - s.omega)
-        tau_f = -force_scale * self.half_kf * (partner_tau + s.tau)
+        kf = self._neg_half_kf if force_scale == 1.0 else -force_scale * self.half_kf
+        tau_f = kf * (partner_tau + s.tau)
         tau_ref = (tau_p + tau_f) * self.mask + self.dob.estimate
-        lock = self.gains.locked_joint
-        if lock is not None:
-            g = self.gains
-            tau_ref[lock] += self.Jn[lock] * (
-                g.lock_kp * (g.locked_angle - s.theta[lock]) - g.lock_kd * s.omega[lock]
-            )
-        tau_ref = np.minimum(np.maximum(tau_ref, -self.limit), self.limit)
+        if self._lock is not None:
+            lock, jn, kp, angle, kd = self._lock
+            theta, omega = s.theta, s.omega
+            if theta.ndim == 1:  # floats: the bits of numpy's scalars, at a fifth of the cost
+                tau_ref[lock] += jn * (kp * (angle - float(theta[lock])) - kd * float(omega[lock]))
+            else:
+                tau_ref[:, lock] += jn * (kp * (angle - theta[:, lock]) - kd * omega[:, lock])
+        tau_ref = np.minimum(np.maximum(tau_ref, self._neg_limit), self.limit)
         self.tau_ref = tau_ref
         return tau_ref
+
+    def select(self, rows) -> None:
+        """Keep only the batch rows ``rows`` (an index array or mask over the B arms)."""
+        self.diff.select(rows)
+        self.dob.select(rows)
+        self.rfob.select(rows)
+        self.tau_ref = self.tau_ref[rows]
+        s = self.state
+        self.state = ArmState(s.theta[rows], s.omega[rows], s.tau[rows])

@@ -46,10 +46,23 @@ class DisturbanceObserver:
 
     def update(self, tau_ref_prev: np.ndarray, omega: np.ndarray) -> np.ndarray:
         """New estimate τ̂_dis [N·m], (n,), from the torque commanded at the previous step
-        [N·m] (its own estimate included) and the current velocity [rad/s]."""
+        [N·m] (its own estimate included) and the current velocity [rad/s] (all (B, n) for
+        B arms in lockstep)."""
         jgw = self.Jg * omega
-        self.estimate = self.filter(tau_ref_prev + jgw) - jgw
+        return self.update_filtered(tau_ref_prev + jgw, jgw)
+
+    def update_filtered(self, filtered: np.ndarray, jgw: np.ndarray) -> np.ndarray:
+        """:meth:`update` given its two intermediate terms: ``filtered`` = τ_ref + J_n g ω
+        and ``jgw`` = J_n g ω (a controller whose RFOB filters the same sum computes them
+        once for both)."""
+        self.estimate = self.filter(filtered) - jgw
         return self.estimate
+
+    def select(self, rows) -> None:
+        """Keep only the batch rows ``rows``."""
+        self.filter.select(rows)
+        if self.estimate.ndim > 1:
+            self.estimate = self.estimate[rows]
 
 
 class ReactionForceObserver:
@@ -77,6 +90,7 @@ class ReactionForceObserver:
         self.Jg = self.Jn * self.filter.g
         self.friction = friction
         self._zero = np.zeros(robot.nv)
+        self._zeros: dict[int, np.ndarray] = {}  # zero accelerations of B arms, by B
         self.reset()
 
     def reset(self) -> None:
@@ -84,15 +98,44 @@ class ReactionForceObserver:
         self.estimate = np.zeros_like(self.Jn)
 
     def model_torque(self, q: np.ndarray, omega: np.ndarray) -> np.ndarray:
-        """Gravity + Coriolis/centrifugal (+ friction) torque the model predicts [N·m], (nv,)."""
-        n = pin.rnea(self.model, self.data, q, omega, self._zero)
+        """Gravity + Coriolis/centrifugal (+ friction) torque the model predicts [N·m], (nv,)
+        (or (B, nv) for q and ω of B arms: one RNEA per arm, the same bits)."""
+        if q.ndim == 1:
+            n = pin.rnea(self.model, self.data, q, omega, self._zero)
+        else:
+            n = _rnea_rows(self, q, omega)
         if self.friction:
             n = n + self.robot.friction_torque(omega)
         return n
 
     def update(self, tau_ref_prev: np.ndarray, q: np.ndarray, omega: np.ndarray) -> np.ndarray:
         """New reaction-torque estimate τ̂_reac [N·m], (nv,), from the previous command
-        [N·m], the measured angles q [rad] and the velocity estimate ω [rad/s]."""
+        [N·m], the measured angles q [rad] and the velocity estimate ω [rad/s] (all (B, nv)
+        for B arms in lockstep)."""
         jgw = self.Jg * omega
-        self.estimate = self.filter(tau_ref_prev + jgw - self.model_torque(q, omega)) - jgw
+        return self.update_filtered(tau_ref_prev + jgw, jgw, q, omega)
+
+    def update_filtered(self, filtered: np.ndarray, jgw: np.ndarray, q: np.ndarray,
+                        omega: np.ndarray) -> np.ndarray:
+        """:meth:`update` given ``filtered`` = τ_ref + J_n g ω and ``jgw`` = J_n g ω."""
+        self.estimate = self.filter(filtered - self.model_torque(q, omega)) - jgw
         return self.estimate
+
+    def select(self, rows) -> None:
+        """Keep only the batch rows ``rows``."""
+        self.filter.select(rows)
+        if self.estimate.ndim > 1:
+            self.estimate = self.estimate[rows]
+
+
+def _rnea_rows(obs: ReactionForceObserver, q: np.ndarray, omega: np.ndarray) -> np.ndarray:
+    """RNEA(q_b, ω_b, 0) of every row b [N·m], (B, nv): Pinocchio's ``rneaInParallel`` on one
+    thread (the same bits as ``rnea`` row by row, a fifth of the cost of a Python loop)."""
+    pool = getattr(obs, "_pool", None)
+    if pool is None:
+        pool = obs._pool = pin.ModelPool(obs.model, 1)
+    n = len(q)
+    zero = obs._zeros.get(n)
+    if zero is None:
+        zero = obs._zeros[n] = np.zeros((obs.model.nv, n), order="F")
+    return pin.rneaInParallel(1, pool, q.T, omega.T, zero).T

@@ -1,5 +1,6 @@
-"""The plant: robot model, whiteboard, kinematics and the simulator."""
+"""The plant: robot model, whiteboard, kinematics, the simulator and its batched twin."""
 
+from .batch import BatchPlant
 from .kinematics import PEN_DOWN, pen_jacobian, pen_pose, pen_position, pen_positions, solve_ik
 from .model import (
     CRANE_X7_JOINTS,
@@ -16,6 +17,7 @@ __all__ = [
     "CRANE_X7_JOINTS",
     "CRANE_X7_WRITING_POSE",
     "PEN_DOWN",
+    "BatchPlant",
     "Plant",
     "RobotModel",
     "Whiteboard",

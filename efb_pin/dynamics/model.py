@@ -117,6 +117,8 @@ class RobotModel:
             frames = [f.name for f in self.model.frames]
             raise InvalidInput(f"pen frame {self.pen_frame!r} not in the model; frames are {frames}")
         object.__setattr__(self, "pen_frame_id", self.model.getFrameId(self.pen_frame))
+        # v_s as an array: v / array costs less than v / float, with the same bits
+        object.__setattr__(self, "_smoothing", np.full(nv, float(self.coulomb_smoothing)))
         # Own a copy of the Pinocchio model: armature lives in it, and a RobotModel made by
         # dataclasses.replace(robot, armature=...) must not change the original's.
         model = pin.Model(self.model)
@@ -153,9 +155,10 @@ class RobotModel:
         not apply friction: the RFOB models it with this method, and the plant applies the
         same law in its substep loop, written there as ``tanh(v · (1/v_s))`` — the two round
         differently in the last bit for about one speed in eight, and both are pinned by the
-        stored demonstrations (``tests/golden.json``), so the plant keeps its form.
+        stored demonstrations (``tests/golden.json``), so the plant keeps its form
+        (:func:`joint_friction`).
         """
-        return self.viscous * v + self.coulomb * np.tanh(v / self.coulomb_smoothing)
+        return self.viscous * v + self.coulomb * np.tanh(v / self._smoothing)
 
     def mass(self) -> float:
         """Total mass of the model's bodies [kg], fixed-to-world parts included."""
@@ -178,6 +181,19 @@ class RobotModel:
             "mass": self.mass(),
             "pinocchio_version": pin.__version__,
         }
+
+
+def joint_friction(v: np.ndarray, viscous: np.ndarray, coulomb: np.ndarray,
+                   inverse_smoothing: float | np.ndarray) -> np.ndarray:
+    """The plant's joint friction torque [N·m]: ``D v + Fc tanh(v · (1/v_s))``.
+
+    The one home of the law the plant integrates (:class:`~efb_pin.dynamics.plant.Plant` and
+    the batched :class:`~efb_pin.dynamics.batch.BatchPlant` call it every substep). ``v``
+    [rad/s] is (nv,) or (B, nv); ``viscous`` and ``coulomb`` broadcast against it;
+    ``inverse_smoothing`` is 1/v_s [s/rad] (see :meth:`RobotModel.friction_torque` for why
+    the plant multiplies by it rather than divide by v_s).
+    """
+    return viscous * v + coulomb * np.tanh(v * inverse_smoothing)
 
 
 def _build_pin_model(urdf_path: Path) -> pin.Model:

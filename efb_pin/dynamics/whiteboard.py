@@ -50,6 +50,11 @@ class Whiteboard(BoardSettings):
             positive = name in ("stiffness", "friction_smoothing")
             check_number(getattr(self, name), f"Whiteboard.{name}", minimum=0, positive=positive)
         frame = np.stack([axis_x, axis_y, normal])
+        object.__setattr__(self, "_eps2", self.friction_smoothing**2)
+        #: (k, c, μ, ε²): the numbers :func:`contact_law` takes, as floats.
+        object.__setattr__(self, "contact_numbers", (float(self.stiffness), float(self.damping),
+                                                     float(self.friction), self._eps2))
+        object.__setattr__(self, "_axes", tuple(origin.tolist()) + tuple(frame.T.reshape(-1).tolist()))
         for name, arr in (
             ("origin", origin), ("normal", normal), ("axis_x", axis_x), ("axis_y", axis_y), ("frame", frame)
         ):
@@ -84,6 +89,20 @@ class Whiteboard(BoardSettings):
         d = np.asarray(p, dtype=float) - self.origin
         return np.stack([d @ self.axis_x, d @ self.axis_y], axis=-1)
 
+    def from_board(self, b) -> np.ndarray:
+        """World points [m] of board coordinates ``b`` = (x_b, y_b, height above the
+        surface), shape (..., 3) → (..., 3): origin + x_b·axis_x + y_b·axis_y + h·normal,
+        summed in that order element by element, so that one point (given as a tuple of three
+        floats, the plant's fast path) and a stack of points give the same bits."""
+        if type(b) is tuple:
+            x, y, h = b
+            o0, o1, o2, a00, a01, a02, a10, a11, a12, a20, a21, a22 = self._axes
+            return np.array((o0 + x * a00 + y * a01 + h * a02, o1 + x * a10 + y * a11 + h * a12,
+                             o2 + x * a20 + y * a21 + h * a22))
+        b = np.asarray(b, dtype=float)
+        return (self.origin + b[..., 0:1] * self.axis_x + b[..., 1:2] * self.axis_y
+                + b[..., 2:3] * self.normal)
+
     def to_world(self, xy: np.ndarray, height: float = 0.0) -> np.ndarray:
         """World points [m] of board coordinates xy (..., 2), ``height`` above the surface."""
         xy = np.asarray(xy, dtype=float)
@@ -95,7 +114,9 @@ class Whiteboard(BoardSettings):
         )
 
     def contact_law(self, depth: float, wx: float, wy: float, wn: float) -> tuple[float, float, float]:
-        """The contact law in board axes, the one home of it (the plant calls it every substep).
+        """The contact law in board axes on floats (the plant calls it every substep in
+        contact); :func:`contact_law` is its one home, :meth:`contact_law_arrays` its form
+        on arrays.
 
         Args:
             depth: Penetration δ of the tip below the surface [m] (> 0 in contact).
@@ -106,11 +127,15 @@ class Whiteboard(BoardSettings):
         """
         if depth <= 0.0:
             return 0.0, 0.0, 0.0
-        fn = self.stiffness * depth - self.damping * wn
-        if fn <= 0.0:
-            return 0.0, 0.0, 0.0
-        g = self.friction * fn / math.sqrt(wx * wx + wy * wy + self.friction_smoothing**2)
-        return -g * wx, -g * wy, fn
+        f = contact_law(self.stiffness, self.damping, self.friction, self._eps2, depth, wx, wy, wn)
+        return f if f[2] > 0.0 else (0.0, 0.0, 0.0)
+
+    def contact_law_arrays(self, depth: np.ndarray, wx: np.ndarray, wy: np.ndarray,
+                           wn: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`contact_law` on arrays of any one shape (e.g. (B,) for B arms): the same
+        law, element by element (zero where out of contact)."""
+        return contact_law(self.stiffness, self.damping, self.friction, self._eps2, depth, wx,
+                           wy, wn, np.maximum, np.sqrt)
 
     def contact_force(self, p: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, float]:
         """Force of the board on the pen tip (world-frame wrapper of :meth:`contact_law`).
@@ -129,3 +154,23 @@ class Whiteboard(BoardSettings):
     def summary(self) -> dict:
         """JSON-safe description (:meth:`to_dict`; the name the recordings' meta uses)."""
         return self.to_dict()
+
+
+def contact_law(stiffness, damping, friction, eps2, depth, wx, wy, wn, maximum=max,
+                sqrt=math.sqrt):
+    """The board's contact law, its one home: the force on the pen tip in board axes [N].
+
+    f_n = max(0, k δ − c ẇ_n) where δ > 0 (zero elsewhere), and the smooth Coulomb friction
+    (f_x, f_y) = −μ f_n (ẇ_x, ẇ_y) / sqrt(ẇ_x² + ẇ_y² + ε²). On floats (``maximum=max``,
+    ``sqrt=math.sqrt``) or, element by element, on arrays (``np.maximum``, ``np.sqrt``): the
+    same operations in the same order, so both give the same bits.
+
+    Args:
+        stiffness k [N/m], damping c [N·s/m], friction μ, eps2 ε² [m²/s²]: the board's.
+        depth: δ [m]; wx, wy, wn: the tip's velocity along the board's axes [m/s].
+    Returns:
+        (f_x, f_y, f_n).
+    """
+    fn = maximum(stiffness * depth - damping * wn, 0.0) * (depth > 0.0)
+    g = friction * fn / sqrt(wx * wx + wy * wy + eps2)
+    return -g * wx, -g * wy, fn

@@ -178,37 +178,20 @@ def _run_autonomous(
         raise InvalidInput(f"settings must be a RunSettings, got {type(settings).__name__}")
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise InvalidInput(f"seed={seed!r} must be an int >= 0")
-    robot = robot or load_crane_x7()
-    if board is None:
-        b = recording.meta.get("board")
-        board = Whiteboard.from_dict(b) if b else Whiteboard()
-    board, robot = _faulty_plant(board, robot, settings)
-    gains = gains or _recorded_gains(recording)
-    substeps = substeps or int(recording.meta.get("substeps", 2))
-    stride = lower.recipe.stride if lower.recipe is not None else 10
-    if lower.recipe is not None and not np.isclose(recording.dt, lower.recipe.dt, rtol=1e-9):
-        raise InvalidInput(
-            f"the recording's dt={recording.dt} s differs from the lower layer's training "
-            f"dt={lower.recipe.dt} s: its stride of {stride} samples would not be 20 ms"
-        )
-    timing = settings.timing_for(lower)
-    up = ReplayedUpperLayer(recording, lower.upper_channels, timing, stride)
-    law = settings.law()
-    scale = None if law.law == "p" else lower.normalizer.f_std[list(lower.upper_channels)]
-    fb = ErrorFeedback(up, settings.feedback_mode, settings.feedback_gain, settings.feedback,
-                       law=law, scale=scale)
-    used = list(USED_JOINTS)
+    from .trial import trial_setup
 
+    setup = trial_setup(lower, recording, settings, robot, board, gains, substeps)
+    fb = setup.feedback()
+    used = list(USED_JOINTS)
     T = len(recording)
-    rng = np.random.default_rng(seed)
-    q0 = np.array(recording.follower.theta[0], dtype=float)
-    q0[used] += rng.normal(0.0, settings.init_noise, len(used))
-    q0[LOCKED_JOINT] = gains.locked_angle
-    partner = _LowerLayerPartner(lower, fb, up, stride, settings.command)
-    rec = Recorder(("follower",), partners=True, nv=robot.nv)
-    episode = follower_episode(robot, board, partner, gains, q0=q0, seed=int(rng.integers(2**31)),
-                               substeps=substeps, angle_noise=settings.angle_noise, recorder=rec)
-    push = _push(recording, robot, board, settings)
+    q0, plant_seed = setup.start(seed)
+    timing = setup.timing
+    partner = _LowerLayerPartner(lower, fb, setup.upper, setup.stride, settings.command)
+    rec = Recorder(("follower",), partners=True, nv=setup.robot.nv)
+    episode = follower_episode(setup.robot, setup.board, partner, setup.gains, q0=q0,
+                               seed=plant_seed, substeps=setup.substeps,
+                               angle_noise=settings.angle_noise, recorder=rec)
+    push = setup.push
     if push is not None:
         episode.hand = push
     lower.reset()

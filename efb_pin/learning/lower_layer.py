@@ -135,6 +135,61 @@ class LowerLayer:
             y, self._state = self.model(x, self._state)
         return self._outputs(y.reshape(-1))
 
+    def step_batch(
+        self, f_k: np.ndarray, f_upper: np.ndarray, states: list | None = None,
+        exact: bool = True,
+    ) -> tuple[np.ndarray, np.ndarray, list | None]:
+        """One network call for B trials at once: row b is what :meth:`step` would give for
+        ``f_k[b]``, ``f_upper[b]`` and recurrent state ``states[b]``.
+
+        Args:
+            f_k: (B, 18) current follower states [rad, rad/s, N·m].
+            f_upper: (B, n_upper) upper-layer inputs, physical units.
+            states: the B rows' recurrent states, as :meth:`get_state` gives them (None:
+                all fresh). Ignored by the MLP.
+            exact: the MLP's rows with the bits of B one-sample calls (each layer a batched
+                matrix-vector product, ``torch.bmm``, the path a one-sample ``Linear`` takes;
+                about a fifth of the cost of B calls). The LSTM has no such batched path in
+                torch's oneDNN kernel: ``exact=True`` calls it row by row, ``exact=False`` once
+                for the batch, whose float32 rounding differs from the one-sample calls in
+                the last bits (then a trial is a statistical, not a bitwise, twin of its
+                sequential run). The MLP with ``exact=False`` is one plain batched call.
+        Returns:
+            ``(f_hat (B, 18), l_hat (B, 18), states)``, states the B rows' new recurrent
+            states (None for the MLP). ``self``'s own state (:meth:`step`) is not touched.
+        """
+        f = check_array(f_k, "f_k", ("B", STATE_DIM))
+        u = check_array(f_upper, "f_upper", (len(f), self.n_upper))
+        x = self._inputs(f, u)
+        n = len(x)
+        with torch.no_grad():
+            if self.kind == "mlp":
+                if not exact:
+                    return (*self._outputs(self.model(x)[0]), None)
+                y = x
+                for layer in self.model.net:
+                    if isinstance(layer, nn.Linear):  # matrix-vector per row, as for one sample
+                        w = layer.weight.t().expand(n, -1, -1)
+                        y = torch.bmm(y.view(n, 1, -1), w).view(n, -1) + layer.bias
+                    else:
+                        y = layer(y)
+                return (*self._outputs(y), None)
+            states = [None] * n if states is None else list(states)
+            if len(states) != n:
+                raise InvalidInput(f"states has {len(states)} rows, f_k has {n}")
+            if exact:
+                ys = []
+                for b in range(n):
+                    y, states[b] = self.model(x[b].reshape(1, 1, -1), states[b])
+                    ys.append(y.reshape(-1))
+                return (*self._outputs(torch.stack(ys)), states)
+            zero = torch.zeros(self.model.layers, 1, self.model.hidden)
+            h = torch.cat([zero if s is None else s[0] for s in states], dim=1)
+            c = torch.cat([zero if s is None else s[1] for s in states], dim=1)
+            y, (h, c) = self.model(x.reshape(n, 1, -1), (h, c))
+            states = [(h[:, b : b + 1], c[:, b : b + 1]) for b in range(n)]
+            return (*self._outputs(y.reshape(n, -1)), states)
+
     def predict(self, f: np.ndarray, f_upper: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Open-loop prediction of a whole sequence from a fresh state.
 

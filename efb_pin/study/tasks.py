@@ -225,7 +225,7 @@ class EvalTask:
         js, npz = self.paths()
         if js.exists() and npz.exists():
             return json.loads(js.read_text())
-        from ..evaluation.trials import evaluate
+        from ..hierarchy.batch import evaluate_batch
         from ..learning.checkpoint import load_lower_layer
 
         run_dir, done = self.train.status()
@@ -235,7 +235,9 @@ class EvalTask:
         rec = self.record.run()
         settings = run_settings(self.run)
         t0 = time.perf_counter()
-        ev = evaluate(lower, rec, settings, self.trials, seed=TRIAL_SEED)
+        # the trials in lockstep: each equal to its one-at-a-time twin bit for bit
+        # (tests/test_batch.py), a few times faster
+        ev = evaluate_batch(lower, rec, settings, self.trials, seed=TRIAL_SEED, batch=self.trials)
         seconds = time.perf_counter() - t0
         first = ev.first_run
         doc = {
