@@ -142,9 +142,20 @@ def test_smoke_writes_every_output(smoke):
     assert "main: mean ± std" in html and html.count("data:image/png;base64,") >= 6
 
 
+def _seed_store(src: Path, dst: Path) -> None:
+    """Copy the collected demonstrations and recordings (not what is under test here: the
+    collection's own resume has tests/test_fault_injection.py) to save the suite's time."""
+    import shutil
+
+    dst.mkdir(parents=True)
+    for f in src.glob("*.h5"):
+        shutil.copy2(f, dst / f.name)
+
+
 def test_a_killed_study_resumes_without_redoing_finished_tasks(smoke, tmp_path):
     store, out_ref, _ = smoke
     store2, out2 = tmp_path / "store", tmp_path / "out"
+    _seed_store(store, store2)
     proc = _study(store2, out2)
     deadline = time.time() + 300
     # kill the whole process group once the first evaluation has been stored
@@ -171,7 +182,8 @@ def test_a_killed_study_resumes_without_redoing_finished_tasks(smoke, tmp_path):
 
 def test_ray_executor_gives_identical_result_files(smoke, tmp_path):
     pytest.importorskip("ray")
-    _, out_ref, _ = smoke
+    store_ref, out_ref, _ = smoke
     store, out = tmp_path / "store", tmp_path / "out"
+    _seed_store(store_ref, store)
     _finish(_study(store, out, "--executor", "ray", "--workers", "2"))
     assert _result_files(out) == _result_files(out_ref)
