@@ -204,6 +204,7 @@ def run(
     plan = expand(spec)
     workers = workers or os.cpu_count() or 1
     t_start = time.perf_counter()
+    rate = matmul_rate(spec.train_threads)  # the training floor's rate, measured first
     last_write = [time.perf_counter()]
 
     def outputs(final: bool, stage_seconds=None) -> dict:
@@ -211,7 +212,8 @@ def run(
         missing = [ev.label for ev in plan.evals if not ev.done()]
         timings = {"stages": dict(stage_seconds or {}),
                    "wall_seconds": time.perf_counter() - t_start,
-                   "executor": executor, "workers": workers, "complete": not missing}
+                   "executor": executor, "workers": workers, "complete": not missing,
+                   "training": _training_floor(measured_box.get("m", {}), rate)}
         if report and (final or time.perf_counter() - last_write[0] > 60):
             from .report import write_study_outputs
 
@@ -219,10 +221,13 @@ def run(
             last_write[0] = time.perf_counter()
         return {"plan": plan, "docs": docs, "missing": missing, "timings": timings}
 
+    measured_box: dict = {}
     if executor == "local":
-        stage_seconds, measured = _run_local(plan, store, workers, progress, train, outputs)
+        stage_seconds, measured = _run_local(plan, store, workers, progress, train, outputs,
+                                             measured_box)
     else:
         stage_seconds, measured = _run_ray(plan, store, workers, ray_address, progress, train)
+        measured_box["m"] = measured
     _update_rates(measured)
     return outputs(True, stage_seconds)
 
@@ -235,9 +240,41 @@ def _update_rates(measured: dict) -> None:
         return
     rates = _rates()
     for k, vals in measured.items():
-        if vals:
+        if vals and k in DEFAULT_RATES:
             rates[k] = sum(vals) / len(vals)
     write_text_atomic(cache_dir() / "rates.json", json.dumps(rates, indent=1) + "\n", overwrite=True)
+
+
+def matmul_rate(threads: int, seconds: float = 0.3) -> float:
+    """float32 FLOP/s of a (4096, 200) @ (200, 200) product (the lower layers' shape) on
+    ``threads`` torch threads, best of repeated timings."""
+    import torch
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(threads)
+    try:
+        a, b = torch.randn(4096, 200), torch.randn(200, 200)
+        a @ b
+        best, end = float("inf"), time.perf_counter() + seconds
+        while time.perf_counter() < end:
+            t0 = time.perf_counter()
+            for _ in range(10):
+                a @ b
+            best = min(best, (time.perf_counter() - t0) / 10)
+    finally:
+        torch.set_num_threads(before)
+    return 2 * 4096 * 200 * 200 / best
+
+
+def _training_floor(measured: dict, rate: float) -> dict:
+    """The training stage against its floor: the recipe's FLOPs over the float32 rate."""
+    secs, flops = measured.get("train_seconds", []), measured.get("train_flops", [])
+    out = {"matmul_gflops": rate / 1e9, "trainings": len(secs)}
+    if secs:
+        floor = sum(flops) / rate
+        out.update(seconds=sum(secs), flops=sum(flops), floor_seconds=floor,
+                   over_floor=sum(secs) / floor)
+    return out
 
 
 def _measure(measured: dict, task, seconds: float, result) -> None:
@@ -245,6 +282,8 @@ def _measure(measured: dict, task, seconds: float, result) -> None:
         measured["collect_per_demo"].append(seconds / task.n_demos)
     elif isinstance(task, TrainTask) and result.get("seconds"):
         measured[f"train_{task.network}_per_epoch"].append(result["seconds"] / task.epochs)
+        measured["train_seconds"].append(result["seconds"])
+        measured["train_flops"].append(result["flops"])
     elif isinstance(task, EvalTask):
         measured["eval_per_trial"].append(seconds / task.trials)
 
@@ -304,10 +343,12 @@ class _Progress:
 
 
 def _run_local(plan: Plan, store: str, workers: int, progress: bool, train: bool = True,
-               outputs=None):
+               outputs=None, measured_box=None):
     import multiprocessing as mp
 
     measured = defaultdict(list)
+    if measured_box is not None:
+        measured_box["m"] = measured
     stage_seconds: dict[str, float] = defaultdict(float)
     prog = _Progress(plan, progress)
     # spawn, not fork: torch and OpenMP do not survive a fork of a process that used them

@@ -162,7 +162,22 @@ class TrainTask:
             "best_epoch": lower.config.get("epoch"),
             "val_loss": lower.config.get("val_loss"),
             "seconds": None if was_done else time.perf_counter() - t0,
+            "flops": self.flops(lower, demos),
         }
+
+    def flops(self, lower, demos) -> float:
+        """The recipe's floating-point operations: every weight is used once per step and
+        sample forward (2 FLOPs: multiply, add) and twice backward, so one epoch is about
+        6·P·(training sequences × length) + 2·P·(validation sequences × length) for P
+        parameters (an estimate: biases, activations and Adam are left out)."""
+        from ..learning.models import parameter_count
+
+        recipe = self.recipe()
+        params = parameter_count(lower.model)
+        length = max(-(-len(d) // recipe.stride) - 1 for d in demos)  # padded coarse steps
+        n_train = (len(demos) - self.n_val) * recipe.stride
+        n_val = self.n_val * recipe.stride
+        return float(recipe.epochs * (6 * params * n_train * length + 2 * params * n_val * length))
 
 
 def run_settings(run: RunVariant):
