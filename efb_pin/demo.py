@@ -61,33 +61,6 @@ def check_demo_arguments(a) -> Path:
     return check_output_dir(out, False, DEMO_FILES, "demo folder")
 
 
-def _table(res) -> str:
-    """The demo's table: mean ± std of each metric without and with feedback, and the
-    diverged trials; a metric with a non-finite value (a trial without ink has no distance)
-    shows "—" and how many trials lacked it, rather than failing."""
-    rows = [("", "w/o feedback", "w/ feedback")]
-
-    def cell(s: dict, fmt: str) -> str:
-        if s.get("mean") is None:
-            return f"— ({s.get('n_nonfinite', '?')} not finite)"
-        return fmt.format(s["mean"], s["std"])
-
-    for name, label, fmt in (
-        ("iou_2mm", "IoU (2 mm pen)", "{:.3f} ± {:.3f}"),
-        ("iou_4mm", "IoU (4 mm pen)", "{:.3f} ± {:.3f}"),
-        ("distance_mm", "ink distance [mm]", "{:.2f} ± {:.2f}"),
-        ("angular_mse", "angular error [rad²]", "{:.2e} ± {:.1e}"),
-    ):
-        a, b = res.without.summary[name], res.with_feedback.summary[name]
-        rows.append((label, cell(a, fmt), cell(b, fmt)))
-    a, b = res.without.summary, res.with_feedback.summary
-    rows.append(("diverged trials", f"{a['n_diverged']} of {a['n_trials']}",
-                 f"{b['n_diverged']} of {b['n_trials']}"))
-    w0 = max(len(r[0]) for r in rows)
-    w1 = max(len(r[1]) for r in rows)
-    return "\n".join(f"{r[0]:<{w0}}  {r[1]:<{w1}}  {r[2]}" for r in rows)
-
-
 def add_demo_arguments(p: argparse.ArgumentParser) -> None:
     """The demo's options (``python -m efb_pin.demo`` and ``efb-pin demo``)."""
     from .hierarchy.error_feedback import READINGS
@@ -136,7 +109,7 @@ def run_demo(a) -> int:
         write_text_atomic(tmp / "metrics.json", metrics)
     print(f"\nCharacter {a.char!r}, lower layer {a.model.upper()} trained on 'A', "
           f"{a.trials} trials, feedback reading {a.feedback_mode!r}:\n")
-    print(_table(res))
+    print(res.table())
     print(f"\nw/o feedback: {diverged_text(res.without.summary)}; "
           f"w/ feedback: {diverged_text(res.with_feedback.summary)}")
     print(f"\nPictures and metrics in {out}/")

@@ -224,7 +224,16 @@ class StudyResult:
     info: dict = field(default_factory=dict)
 
     def table(self) -> str:
+        """Mean ± std of each metric without and with feedback, and the diverged trials; a
+        metric with a non-finite value (a trial without ink has no distance) shows "—" and
+        how many trials lacked it, rather than failing."""
         rows = [("", "w/o feedback", "w/ feedback")]
+
+        def cell(s: dict, fmt: str) -> str:
+            if s.get("mean") is None:
+                return f"— ({s.get('n_nonfinite', '?')} not finite)"
+            return fmt.format(s["mean"], s["std"])
+
         for name, label, fmt in (
             ("iou_2mm", "IoU (2 mm pen)", "{:.3f} ± {:.3f}"),
             ("iou_4mm", "IoU (4 mm pen)", "{:.3f} ± {:.3f}"),
@@ -232,10 +241,10 @@ class StudyResult:
             ("angular_mse", "angular error [rad²]", "{:.2e} ± {:.1e}"),
         ):
             a, b = self.without.summary[name], self.with_feedback.summary[name]
-            rows.append((label, *(("—" if x["mean"] is None else fmt.format(x["mean"], x["std"]))
-                                  for x in (a, b))))
-        rows.append(("diverged trials", *(f"{e.summary['n_diverged']} of {e.summary['n_trials']}"
-                                          for e in (self.without, self.with_feedback))))
+            rows.append((label, cell(a, fmt), cell(b, fmt)))
+        a, b = self.without.summary, self.with_feedback.summary
+        rows.append(("diverged trials", f"{a['n_diverged']} of {a['n_trials']}",
+                     f"{b['n_diverged']} of {b['n_trials']}"))
         w0 = max(len(r[0]) for r in rows)
         w1 = max(len(r[1]) for r in rows)
         return "\n".join(f"{r[0]:<{w0}}  {r[1]:<{w1}}  {r[2]}" for r in rows)
