@@ -9,6 +9,7 @@ editable install of this checkout, are not executed, so only the wheel provides 
 
 from __future__ import annotations
 
+import os
 import shutil
 import subprocess
 import sys
@@ -65,7 +66,9 @@ SCRIPT = textwrap.dedent(
 
 
 def _run(*args, cwd: Path) -> str:
-    done = subprocess.run(args, cwd=cwd, capture_output=True, text=True, timeout=600)
+    # PYTHONPATH would let a checkout shadow the wheel (what the test is about)
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    done = subprocess.run(args, cwd=cwd, capture_output=True, text=True, timeout=600, env=env)
     assert done.returncode == 0, f"{args} failed:\n{done.stdout}\n{done.stderr}"
     return done.stdout
 
