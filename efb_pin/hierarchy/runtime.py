@@ -26,12 +26,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..recording import Demonstration
-from ..dynamics.model import RobotModel, load_crane_x7
+from ..dynamics.model import RobotModel
 from ..dynamics.whiteboard import Whiteboard
 from ..episode import Recorder, follower_episode
 from ..errors import InvalidInput, SimulationDiverged
 from ..presets import COMMAND_MODES, CRANE_X7_RIG, ControlGains, RunSettings
-from ..state import LOCKED_JOINT, OMEGA, STATE_DIM, TAU, THETA, USED_JOINTS, ArmState, arm_state
+from ..state import OMEGA, STATE_DIM, TAU, THETA, USED_JOINTS, ArmState, arm_state
 from .error_feedback import READINGS, ErrorFeedback
 from .upper_layer import ReplayedUpperLayer, UpperTiming
 
@@ -171,13 +171,8 @@ class _LowerLayerPartner:
 def _run_autonomous(
     lower, recording, settings, seed, robot, board, gains, substeps
 ) -> AutonomousRun:
-    """The run itself; see :func:`run_autonomous`."""
-    if not isinstance(recording, Demonstration):
-        raise InvalidInput(f"recording must be a Demonstration, got {type(recording).__name__}")
-    if not isinstance(settings, RunSettings):
-        raise InvalidInput(f"settings must be a RunSettings, got {type(settings).__name__}")
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise InvalidInput(f"seed={seed!r} must be an int >= 0")
+    """The run itself; see :func:`run_autonomous`. The recording, settings and seed are
+    checked by :func:`~efb_pin.hierarchy.trial.trial_setup` and ``TrialSetup.start``."""
     from .trial import trial_setup
 
     setup = trial_setup(lower, recording, settings, robot, board, gains, substeps)

@@ -16,7 +16,6 @@ import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
 
 from ..operator.characters import _check_char
 from ..collect import CollectionSetup, collect_demonstrations, record_demonstration

@@ -17,7 +17,6 @@ from __future__ import annotations
 import csv
 import io
 import json
-import platform
 import subprocess
 from collections import defaultdict
 from pathlib import Path
@@ -207,13 +206,11 @@ def _slug(title: str) -> str:
 
 
 def _versions() -> dict:
-    import pinocchio
     import torch
 
-    from .. import __version__
+    from .._version import software_versions
 
-    return {"efb_pin": __version__, "python": platform.python_version(), "numpy": np.__version__,
-            "torch": torch.__version__, "pinocchio": pinocchio.__version__}
+    return {**software_versions(), "torch": torch.__version__}
 
 
 def _commit() -> str | None:
