@@ -54,7 +54,7 @@ def _theta(T: int, scale: float, rng) -> np.ndarray:
 
 def _training(net: str, content: str, seed: int) -> dict:
     return {"network": net, "content": content, "timing": "paper", "seed": seed,
-            "epochs": 20, "threads": 1, "key": f"lower_{net}_{content.replace(',', '')}{seed}",
+            "data": {"char": "A", "n_demos": 7, "seed": 0}, "epochs": 20, "threads": 1, "key": f"lower_{net}_{content.replace(',', '')}{seed}",
             "best_epoch": 18, "val_loss": 0.02}
 
 
@@ -156,7 +156,7 @@ def test_figures_written(study):
 def test_drawings_grid(study):
     d = study["paths"].info["drawings"]
     assert d["part"] == "main"
-    assert d["setup"] == ["theta,dtheta,tau", "paper"]
+    assert d["setup"] == ["theta,dtheta,tau", "paper", "A"]
     assert d["rows"] == list(CHARS)
     assert d["columns"] == ["MLP w/o feedback", "MLP w/ feedback",
                             "LSTM w/o feedback", "LSTM w/ feedback"]

@@ -30,6 +30,7 @@ from .figures import (
 )
 from .spec import _FAULT_DEFAULTS
 from .stats import paired_effect
+from .tasks import taught
 
 __all__ = ["extra_figures", "extra_tables", "novelty", "novelty_by_char"]
 
@@ -129,11 +130,131 @@ def _gain_sweep(name: str, docs: list[dict]):
 
 
 def _alphabet(name: str, docs: list[dict], store: Path | None, novelty_of: dict):
-    """``(tables, figures)`` of an alphabet part (figures only with a ``store``)."""
+    """``(tables, figures)`` of an alphabet part (figures only with a ``store``): per
+    teaching set its own table and figures, then (with two or more sets) what the wider
+    sets buy on the characters none of them was taught.
+
+    ``novelty_of``: character -> novelty, or teaching set -> (character -> novelty)."""
     plain = [d for d in docs if _plain(d["run"])]
-    chars = _ordered(d["character"] for d in plain)
-    if len(chars) < 10:
+    if len(_ordered(d["character"] for d in plain)) < 10:
         return [], []
+    sets = _ordered(taught(d["training"]) for d in plain)
+    if novelty_of and not all(isinstance(v, dict) for v in novelty_of.values()):
+        novelty_of = {sets[0]: novelty_of}  # the older layout: the first set's
+    tables, figs = [], []
+    for k, ts in enumerate(sets):
+        sel = [d for d in plain if taught(d["training"]) == ts]
+        title = name if len(sets) == 1 else f"{name}, taught {ts}"
+        fname = name if k == 0 else f"{name}_taught_{ts.replace('+', '')}"
+        t, f, _ = _alphabet_one(title, fname, sel, store, novelty_of.get(ts, {}))
+        tables += t
+        figs += f
+    if len(sets) > 1:
+        tables.append(_teaching_table(name, plain, sets))
+        if store is not None:
+            figs.append(_teaching_figure(name, plain, sets))
+    return tables, figs
+
+
+def _teaching_rows(plain: list[dict], sets: list[str]):
+    """Per character taught in none of ``sets``: each set's IoU without / with feedback, and
+    each wider set's paired gain over the first (same training seed number, recording and
+    trial seeds; the networks differ, so this pairs the trial conditions, not the weights)."""
+    taught_chars = {c for ts in sets for c in ts.split("+")}
+    chars = [c for c in _ordered(d["character"] for d in plain) if c not in taught_chars]
+    out = []
+    for c in chars:
+        cell = {}
+        for ts in sets:
+            for fb in (False, True):
+                cell[(ts, fb)] = [d for d in plain if d["character"] == c
+                                  and taught(d["training"]) == ts and _is_run(d["run"], fb)]
+        gains = {(ts, fb): paired_effect(cell[(sets[0], fb)], cell[(ts, fb)], "iou_2mm")
+                 for ts in sets[1:] for fb in (False, True)}
+        out.append((c, cell, gains))
+    return out
+
+
+def _is_run(run: dict, feedback: bool) -> bool:
+    """The paper's comparison: without feedback, or with it (previous reading, gain 1)."""
+    if not feedback:
+        return not run["feedback"]
+    return run["feedback"] and run["gain"] == 1.0 and run.get("reading", "previous") == "previous"
+
+
+def _teaching_table(name: str, plain: list[dict], sets: list[str]):
+    rows = _teaching_rows(plain, sets)
+    head = ["char"] + [f"IoU 2 mm taught {ts}: w/o → w/" for ts in sets]
+    for ts in sets[1:]:
+        head += [f"gain of {ts} w/o [95 % CI]", f"gain of {ts} w/ [95 % CI]"]
+    md = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    csv_rows = [["character"] + [f"iou_2mm_{ts}_{'with' if fb else 'without'}"
+                                 for ts in sets for fb in (False, True)]
+                + [f"gain_{ts}_{'with' if fb else 'without'}_{q}" for ts in sets[1:]
+                   for fb in (False, True) for q in ("mean", "ci_lo", "ci_hi", "better", "pairs")]]
+    mean_rows = {ts: {fb: [] for fb in (False, True)} for ts in sets}
+    for c, cell, gains in rows:
+        line, crow = [c], [c]
+        for ts in sets:
+            i0, i1 = _mean(cell[(ts, False)], "iou_2mm"), _mean(cell[(ts, True)], "iou_2mm")
+            for fb, v in ((False, i0), (True, i1)):
+                if v is not None:
+                    mean_rows[ts][fb].append(v)
+            line.append(f"{'—' if i0 is None else f'{i0:.3f}'} → {'—' if i1 is None else f'{i1:.3f}'}")
+            crow += [i0, i1]
+        for ts in sets[1:]:
+            for fb in (False, True):
+                e = gains[(ts, fb)]
+                line.append("—" if e["mean"] is None else
+                            f"{e['mean']:+.3f} [{e['ci95'][0]:+.3f}, {e['ci95'][1]:+.3f}] "
+                            f"({e['helped']} of {e['pairs']})")
+                crow += [e["mean"], *e["ci95"], e["helped"], e["pairs"]]
+        md.append("| " + " | ".join(line) + " |")
+        csv_rows.append(crow)
+    means = ["**mean**"] + [
+        f"**{np.mean(mean_rows[ts][False]):.3f} → {np.mean(mean_rows[ts][True]):.3f}**"
+        if mean_rows[ts][False] and mean_rows[ts][True] else "—" for ts in sets]
+    for ts in sets[1:]:
+        for fb in (False, True):
+            vals = [g[(ts, fb)]["mean"] for _, _, g in rows if g[(ts, fb)]["mean"] is not None]
+            better = sum(v > 0 for v in vals)
+            means.append(f"**{np.mean(vals):+.3f}** (higher on {better} of {len(vals)})"
+                         if vals else "—")
+    md.append("| " + " | ".join(means) + " |")
+    return (f"{name}: what the wider teaching set buys on the {len(rows)} characters none of "
+            f"the sets was taught (IoU 2 mm, pooled over seeds and trials)", "\n".join(md), csv_rows)
+
+
+def _teaching_figure(name: str, plain: list[dict], sets: list[str]):
+    rows = _teaching_rows(plain, sets)
+    fig = _figure(max(6.0, 0.22 * len(rows) + 1.5), 3.4)
+    ax = fig.add_subplot()
+    _style(ax)
+    order = sorted(rows, key=lambda r: _mean(r[1][(sets[0], True)], "iou_2mm") or 0.0)
+    xs = np.arange(len(order))
+    width = 0.8 / (2 * len(sets))
+    info: dict = {"characters": [r[0] for r in order], "sets": sets}
+    k = 0
+    for ts in sets:
+        for fb in (False, True):
+            ys = [(_mean(r[1][(ts, fb)], "iou_2mm") or 0.0) for r in order]
+            shade = 0.55 if not fb else 1.0
+            base = INK_RGB if ts == sets[-1] else REFERENCE_RGB
+            ax.bar(xs - 0.4 + width * (k + 0.5), ys, width=width, color=base, alpha=shade,
+                   label=f"taught {ts}, {'w/' if fb else 'w/o'} feedback")
+            k += 1
+    ax.set_xticks(xs, [r[0] for r in order], fontsize=FONT - 1)
+    ax.set_ylabel("IoU 2 mm", fontsize=FONT)
+    ax.set_xlabel("character not taught to any set (sorted by the first set's IoU with "
+                  "feedback)", fontsize=FONT)
+    ax.legend(fontsize=FONT - 2, frameon=False, ncol=2)
+    return (f"{name}_teaching_sets", fig, info)
+
+
+def _alphabet_one(name: str, fname: str, plain: list[dict], store: Path | None,
+                  novelty_of: dict):
+    """The table and figures of one teaching set of an alphabet part, and its effects."""
+    chars = _ordered(d["character"] for d in plain)
     without = [d for d in plain if not d["run"]["feedback"]]
     with_ = [d for d in plain if d["run"]["feedback"] and d["run"]["gain"] == 1.0
              and d["run"].get("reading", "previous") == "previous"]
@@ -172,7 +293,7 @@ def _alphabet(name: str, docs: list[dict], store: Path | None, novelty_of: dict)
                "\n".join(md), csv_rows)]
     figs = []
     if store is None:
-        return tables, figs
+        return tables, figs, effects
 
     # the drawings: each character's first seed, without and with feedback
     cols = 6
@@ -207,7 +328,7 @@ def _alphabet(name: str, docs: list[dict], store: Path | None, novelty_of: dict)
             ax.set_title(f"'{c}' {'w/' if k else 'w/o'} {'' if v is None else f'{v:.2f}'}",
                          fontsize=FONT - 2)
             drawn += 1
-    figs.append(("alphabet_drawings", fig, {"panels": drawn}))
+    figs.append((f"{fname}_drawings", fig, {"panels": drawn}))
 
     # the feedback effect, sorted
     order = sorted((c for c in chars if effects[c]["mean"] is not None), key=lambda c: effects[c]["mean"])
@@ -224,7 +345,7 @@ def _alphabet(name: str, docs: list[dict], store: Path | None, novelty_of: dict)
     ax.set_ylabel("ΔIoU 2 mm (with − without)", fontsize=FONT)
     ax.set_xlabel("character (sorted by the feedback effect; bars: 95 % cluster-bootstrap CI)",
                   fontsize=FONT)
-    figs.append(("alphabet_effect", fig, {"order": order}))
+    figs.append((f"{fname}_effect", fig, {"order": order}))
 
     # why: the effect and the result without feedback against the novelty
     pts = [(novelty_of[c], effects[c]["mean"], _mean([d for d in without if d["character"] == c], "iou_2mm"), c)
@@ -247,8 +368,8 @@ def _alphabet(name: str, docs: list[dict], store: Path | None, novelty_of: dict)
             ax.set_xlabel("novelty: mean distance to the nearest training state [z]",
                           fontsize=FONT)
             ax.set_ylabel(ylabel, fontsize=FONT)
-        figs.append(("alphabet_novelty", fig, {"n": len(pts)}))
-    return tables, figs
+        figs.append((f"{fname}_novelty", fig, {"n": len(pts)}))
+    return tables, figs, effects
 
 
 # ----------------------------------------------------------------------------- faults
@@ -346,8 +467,9 @@ def extra_figures(parts: dict[str, list[dict]], store: Path, fig_dir: Path,
 
 
 def novelty_by_char(plan) -> dict:
-    """Per part with ten or more characters: character -> mean novelty of its recordings
-    against the first training's data and statistics."""
+    """Per part with ten or more characters: teaching set (``"A"``, ``"A+O+L"``) ->
+    character -> mean novelty of its recordings against that set's first finished
+    training (its training demonstrations and its normalisation statistics)."""
     if plan is None:
         return {}
     out = {}
@@ -357,17 +479,20 @@ def novelty_by_char(plan) -> dict:
         chars = _ordered(ev.record.char for ev in evs)
         if len(chars) < 10 or not evs:
             continue
-        tr = evs[0].train
-        run_dir, done = tr.status()
-        if not done:
-            continue
-        demos = tr.data.run()
-        train_demos = demos[: len(demos) - tr.n_val]
-        norm = load_lower_layer(run_dir).normalizer
-        per: dict = {}
-        for rec in _ordered_records(evs):
-            per.setdefault(rec.char, []).append(novelty(rec.run(), train_demos, norm))
-        out[name] = {c: float(np.mean(v)) for c, v in per.items()}
+        by_set: dict = {}
+        for ev in evs:
+            by_set.setdefault("+".join(ev.train.taught), []).append(ev)
+        for ts, set_evs in by_set.items():
+            tr = next((ev.train for ev in set_evs if ev.train.done()), None)
+            if tr is None:
+                continue
+            demos = tr.demos()
+            train_demos = demos[: len(demos) - tr.n_val_total]
+            norm = load_lower_layer(tr.status()[0]).normalizer
+            per: dict = {}
+            for rec in _ordered_records(set_evs):
+                per.setdefault(rec.char, []).append(novelty(rec.run(), train_demos, norm))
+            out.setdefault(name, {})[ts] = {c: float(np.mean(v)) for c, v in per.items()}
     return out
 
 

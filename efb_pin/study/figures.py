@@ -209,13 +209,20 @@ def _pick_part(parts: dict[str, list[dict]]) -> tuple[str | None, list[dict]]:
     return name, []
 
 
-def _setup(doc: dict) -> tuple[str, str]:
+def _setup(doc: dict) -> tuple[str, str, str]:
     t = _training(doc)
-    return str(t.get("content", "")), str(t.get("timing", ""))
+    if isinstance(t.get("taught"), list):  # several characters taught
+        taught = "+".join(map(str, t["taught"]))
+    elif isinstance(t.get("data"), dict):  # one: its collect task
+        taught = str(t["data"].get("char", ""))
+    else:
+        taught = ""
+    return str(t.get("content", "")), str(t.get("timing", "")), taught
 
 
 def _primary_setup(docs: list[dict]) -> tuple[str, str] | None:
-    """The (content, training timing) the comparison figures use."""
+    """The (content, training timing, teaching set) the comparison figures use (the
+    paper's content and timing first, then the first teaching set the part lists)."""
     setups = _ordered(_setup(d) for d in docs if _feedback_of(d) is not None)
     if not setups:
         return None
@@ -379,8 +386,9 @@ def _colour(net: str, nets: list[str]) -> str:
 def _setup_label(part: str | None, setup: tuple | None) -> str:
     if setup is None:
         return ""
-    content, timing = setup
-    return f"part {part}: upper = [{content}], training timing {timing}"
+    content, timing, taught = setup
+    s = f"part {part}: upper = [{content}], training timing {timing}"
+    return s + (f", taught {taught}" if "+" in taught else "")
 
 
 # ----------------------------------------------------------------------------- drawings

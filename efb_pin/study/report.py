@@ -27,6 +27,7 @@ from .._io import write_text_atomic
 from .spec import _FAULT_DEFAULTS, _fault_labels
 from .beyond import extra_tables
 from .stats import paired_effect, pooled
+from .tasks import taught
 
 __all__ = ["cell_rows", "tables_from_results", "write_study_outputs"]
 
@@ -50,7 +51,7 @@ def _run_label(run: dict) -> str:
 
 def _row_key(doc: dict) -> tuple:
     t = doc["training"]
-    return (t["network"], t["content"], t["timing"], doc["character"])
+    return (t["network"], t["content"], t["timing"], doc["character"], taught(t))
 
 
 def _fmt(v, fmt: str) -> str:
@@ -58,7 +59,8 @@ def _fmt(v, fmt: str) -> str:
 
 
 def cell_rows(docs: list[dict]) -> list[dict]:
-    """One row per (network, content, training timing, character, run variant): pooled
+    """One row per (network, content, training timing, character, teaching set, run
+    variant): pooled
     metrics over every seed, recording and trial, and the paired effect against the
     without-feedback run of the same row and run timing (when there is one)."""
     groups: dict = defaultdict(list)
@@ -68,7 +70,7 @@ def cell_rows(docs: list[dict]) -> list[dict]:
     for (rk, run_s), ds in groups.items():
         run = json.loads(run_s)
         row = {"network": rk[0], "content": rk[1], "train_timing": rk[2], "character": rk[3],
-               "run": run, "label": _run_label(run),
+               "taught": rk[4], "run": run, "label": _run_label(run),
                "seeds": sorted({d["training"]["seed"] for d in ds}),
                "recordings": sorted({d["recording"] for d in ds}),
                "epochs": sorted({d["training"]["epochs"] for d in ds})}
@@ -104,9 +106,11 @@ def cell_rows(docs: list[dict]) -> list[dict]:
         first.setdefault(("c", d["character"]), len(first))
         first.setdefault(("u", d["training"]["content"]), len(first))
         first.setdefault(("t", d["training"]["timing"]), len(first))
+        first.setdefault(("s", taught(d["training"])), len(first))
         first.setdefault(("r", json.dumps(d["run"], sort_keys=True)), len(first))
     rows.sort(key=lambda r: (order.get(r["network"], 9), first[("u", r["content"])],
-                             first[("t", r["train_timing"])], first[("c", r["character"])],
+                             first[("t", r["train_timing"])], first[("s", r["taught"])],
+                             first[("c", r["character"])],
                              first[("r", json.dumps(r["run"], sort_keys=True))]))
     return rows
 
@@ -124,32 +128,38 @@ def part_tables(name: str, docs: list[dict]) -> list[tuple[str, str, list[list[s
         return []
     vary_content = len({r["content"] for r in rows}) > 1
     vary_timing = len({r["train_timing"] for r in rows}) > 1
+    vary_taught = len({r["taught"] for r in rows}) > 1
     head = ["network"] + (["upper content"] if vary_content else []) + (
-        ["trained on"] if vary_timing else []) + ["char", "feedback"]
-    body, csv_rows = [], [["network", "content", "train_timing", "character", "run", "metric",
-                           "mean", "std", "n", "n_diverged"]]
+        ["trained on"] if vary_timing else []) + (["taught"] if vary_taught else []) + [
+        "char", "feedback"]
+
+    def _lead(r: dict) -> list[str]:
+        # the columns that tell rows apart: only what varies within the part
+        return [r["network"]] + ([f"[{r['content'].replace(',', ', ')}]"] if vary_content else []) + (
+            [r["train_timing"]] if vary_timing else []) + ([r["taught"]] if vary_taught else []) + [
+            r["character"], r["label"]]
+    body, csv_rows = [], [["network", "content", "train_timing", "character", "taught", "run",
+                           "metric", "mean", "std", "n", "n_diverged"]]
     for r in rows:
-        lead = [r["network"]] + ([f"[{r['content'].replace(',', ', ')}]"] if vary_content else []) + (
-            [r["train_timing"]] if vary_timing else []) + [r["character"], r["label"]]
+        lead = _lead(r)
         cells = []
         for m, _, fmt in _METRICS:
             p = r[m]
             cells.append("—" if p["mean"] is None else f"{fmt.format(p['mean'])} ± {fmt.format(p['std'])}")
             csv_rows.append([r["network"], r["content"], r["train_timing"], r["character"],
-                             r["label"], m, p["mean"], p["std"], p["n"], p["n_diverged"]])
+                             r["taught"], r["label"], m, p["mean"], p["std"], p["n"], p["n_diverged"]])
         n = r["iou_2mm"]["n"]
         div = r["iou_2mm"]["n_diverged"]
         trials = f"{len(r['seeds'])}×{len(r['recordings'])}×{n // max(1, len(r['seeds']) * len(r['recordings']))}"
         body.append(lead + cells + [trials + (f" ({div} diverged)" if div else "")])
     tables = [(f"{name}: mean ± std over seeds × recordings × trials",
                _markdown(head + [m[1] for m in _METRICS] + ["seeds×rec×trials"], body), csv_rows)]
-    eff_rows, eff_csv = [], [["network", "content", "train_timing", "character", "run", "metric",
+    eff_rows, eff_csv = [], [["network", "content", "train_timing", "character", "taught", "run", "metric",
                               "mean_diff", "ci_lo", "ci_hi", "helped", "pairs"]]
     for r in rows:
         if "effect" not in r:
             continue
-        lead = [r["network"]] + ([f"[{r['content'].replace(',', ', ')}]"] if vary_content else []) + (
-            [r["train_timing"]] if vary_timing else []) + [r["character"], r["label"]]
+        lead = _lead(r)
         cells = []
         for m, _, fmt in _EFFECTS:
             e = r["effect"][m]
@@ -159,23 +169,22 @@ def part_tables(name: str, docs: list[dict]) -> list[tuple[str, str, list[list[s
                 cells += [f"{fmt.format(e['mean'])} [{fmt.format(e['ci95'][0])}, {fmt.format(e['ci95'][1])}]",
                           f"{e['helped']} of {e['pairs']}"]
         for m, e in r["effect"].items():
-            eff_csv.append([r["network"], r["content"], r["train_timing"], r["character"], r["label"],
+            eff_csv.append([r["network"], r["content"], r["train_timing"], r["character"], r["taught"], r["label"],
                             m, e["mean"], e["ci95"][0], e["ci95"][1], e["helped"], e["pairs"]])
         eff_rows.append(lead + cells)
     if eff_rows:
         eh = head + ["ΔIoU 2 mm [95 % CI]", "IoU helped", "Δangular MSE [95 % CI]", "angle helped"]
         tables.append((f"{name}: feedback effect (with − without, paired), cluster-bootstrap 95 % CI",
                        _markdown(eh, eff_rows), eff_csv))
-    loop_rows, loop_csv = [], [["network", "content", "train_timing", "character", "run",
+    loop_rows, loop_csv = [], [["network", "content", "train_timing", "character", "taught", "run",
                                 "share_above_20hz", "lag1_autocorr", "rms_z"]]
     for r in rows:
         if not r["run"]["feedback"] or r.get("loop") is None:
             continue
         lp = r["loop"]
-        lead = [r["network"]] + ([f"[{r['content'].replace(',', ', ')}]"] if vary_content else []) + (
-            [r["train_timing"]] if vary_timing else []) + [r["character"], r["label"]]
+        lead = _lead(r)
         loop_rows.append(lead + [f"{lp['share']:.3f}", f"{lp['lag1']:+.2f}", f"{lp['rms']:.3f}"])
-        loop_csv.append([r["network"], r["content"], r["train_timing"], r["character"], r["label"],
+        loop_csv.append([r["network"], r["content"], r["train_timing"], r["character"], r["taught"], r["label"],
                          lp["share"], lp["lag1"], lp["rms"]])
     if loop_rows:
         lh = head + ["power above 20 Hz", "lag-1 autocorr.", "rms [z]"]

@@ -74,25 +74,29 @@ def expand(spec: StudySpec) -> Plan:
             lst.append(task)
         return task
 
-    data = add(plan.collects, CollectTask(spec.train_char, spec.n_demos, spec.collection_seed))
+    def data_of(chars):
+        return tuple(add(plan.collects, CollectTask(c, spec.n_demos, spec.collection_seed))
+                     for c in chars)
+
     for part in spec.parts:
         cells = []
         n_rec = spec.part_recordings(part)
         for net in part.networks:
             for content in part.contents:
                 for timing in part.train_timings:
-                    for seed in part.seeds:
-                        tr = add(plan.trains, TrainTask(data, net, content, timing, seed,
-                                                        spec.epochs, spec.train_threads,
-                                                        spec.n_val))
-                        for char in part.characters:
-                            for r in range(n_rec):
-                                rec = add(plan.records, RecordTask(char, spec.collection_seed,
-                                                                   UPPER_INDEX + r))
-                                for run in part.runs:
-                                    ev = add(plan.evals, EvalTask(tr, rec, run,
-                                                                  spec.part_trials(part)))
-                                    cells.append(ev)
+                    for chars in part.teaching_sets(spec.train_char):
+                        data = data_of(chars)
+                        for seed in part.seeds:
+                            tr = add(plan.trains, TrainTask(data, net, content, timing, seed,
+                                                            spec.epochs, spec.train_threads,
+                                                            spec.n_val))
+                            for char in part.characters:
+                                for r in range(n_rec):
+                                    rec = add(plan.records, RecordTask(
+                                        char, spec.collection_seed, UPPER_INDEX + r))
+                                    for run in part.runs:
+                                        cells.append(add(plan.evals, EvalTask(
+                                            tr, rec, run, spec.part_trials(part))))
         plan.parts[part.name] = cells
     return plan
 

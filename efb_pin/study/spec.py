@@ -3,7 +3,7 @@
 A :class:`StudySpec` holds the shared data settings (the training character, how many
 demonstrations, the collection seed, recordings per character) and a list of
 :class:`Part`\\ s. Each part is a full product: networks × upper contents × training timings ×
-training seeds (the trainings), × characters × recordings × run variants (the cells), each
+teaching sets × training seeds (the trainings), × characters × recordings × run variants (the cells), each
 run ``trials`` times. Parts share whatever tasks they have in common (a training used by the
 main table and by an ablation is trained once).
 
@@ -27,6 +27,8 @@ TOML layout (every key optional except the parts' names; defaults are the paper'
     train_timings = ["paper"]
     seeds = [0, 1, 2]
     characters = ["A", "4", "B"]
+    train_sets = [["A"], ["A", "O", "L"]]  # optional teaching sets (default: [[train_char]]);
+                            # n_demos of each character, the last n_val of each validate
     [[part.run]]            # run variants; feedback = false is the conventional model
     feedback = false
     [[part.run]]
@@ -180,6 +182,7 @@ class Part:
     runs: tuple[RunVariant, ...] = (RunVariant(feedback=False), RunVariant(feedback=True))
     recordings: int | None = None  # None: the study's
     trials: int | None = None  # None: the study's
+    train_sets: tuple[tuple[str, ...], ...] | None = None  # None: the study's train_char only
 
     def __post_init__(self):
         if not isinstance(self.name, str) or not self.name.isidentifier():
@@ -201,12 +204,30 @@ class Part:
             _int(f"part {self.name!r} recordings", self.recordings, 1)
         if self.trials is not None:
             _int(f"part {self.name!r} trials", self.trials, 1)
+        if self.train_sets is not None:
+            if not isinstance(self.train_sets, (list, tuple)) or not self.train_sets:
+                raise InvalidInput(f"part {self.name!r}: train_sets={self.train_sets!r} must be a "
+                                   "non-empty list of lists of characters, e.g. [[\"A\"], [\"A\", \"O\"]]")
+            sets = tuple(_list(f"part {self.name!r} train_sets[{i}]", s,
+                               sorted(SUPPORTED_CHARACTERS))
+                         for i, s in enumerate(self.train_sets))
+            if len(set(sets)) != len(sets):
+                raise InvalidInput(f"part {self.name!r}: train_sets lists a teaching set twice")
+            object.__setattr__(self, "train_sets", sets)
+
+    def teaching_sets(self, default: str) -> tuple[tuple[str, ...], ...]:
+        """The part's teaching sets: ``train_sets``, or the study's one ``train_char``."""
+        return self.train_sets if self.train_sets is not None else ((default,),)
 
     def to_dict(self) -> dict:
         d = asdict(self)
         d["runs"] = [r.to_dict() for r in self.runs]
         for k in ("networks", "contents", "train_timings", "seeds", "characters"):
             d[k] = list(d[k])
+        if self.train_sets is None:  # the older parts' spec files stay as they were
+            d.pop("train_sets")
+        else:
+            d["train_sets"] = [list(s) for s in self.train_sets]
         return d
 
 

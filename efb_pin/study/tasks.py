@@ -30,13 +30,21 @@ import numpy as np
 from .._io import write_bytes_atomic, write_text_atomic
 from .spec import RunVariant
 
-__all__ = ["TRIAL_SEED", "CollectTask", "EvalTask", "RecordTask", "TrainTask"]
+__all__ = ["TRIAL_SEED", "CollectTask", "EvalTask", "RecordTask", "TrainTask", "taught"]
 
 TRIAL_SEED = 1000
 """Trial i of every cell uses seed TRIAL_SEED + i: without and with feedback are paired."""
 
 EVAL_VERSION = "1"
 """Version of what an evaluation document holds (the metrics, pen widths, traces)."""
+
+
+def taught(training: dict) -> str:
+    """The teaching set of a stored evaluation's ``training``, e.g. ``"A"`` or ``"A+O+L"``."""
+    if "taught" in training:
+        return "+".join(training["taught"])
+    data = training.get("data")
+    return data["char"] if isinstance(data, dict) and "char" in data else ""
 
 
 _MEMO: dict = {}  # store path -> loaded demonstrations / recording, per process
@@ -100,9 +108,17 @@ class RecordTask:
 
 @dataclass(frozen=True)
 class TrainTask:
-    """A lower layer: ``network`` with upper ``content`` and training ``timing``, ``seed``."""
+    """A lower layer: ``network`` with upper ``content`` and training ``timing``, ``seed``,
+    taught the characters of ``data`` (one :class:`CollectTask` per character).
 
-    data: CollectTask
+    ``n_val`` is per character: of each character's demonstrations the last ``n_val``
+    validate and the rest train. With one character the demonstrations are used in their
+    collected order (the keys of every single-character training stay what they were); with
+    several, every character's training demonstrations come first, then every character's
+    validation ones (the split the store's trainer takes: the last ``n_val_total`` validate).
+    """
+
+    data: tuple[CollectTask, ...]
     network: str
     content: str
     timing: str
@@ -111,9 +127,43 @@ class TrainTask:
     threads: int
     n_val: int
 
+    def __post_init__(self):
+        if isinstance(self.data, CollectTask):
+            object.__setattr__(self, "data", (self.data,))
+        object.__setattr__(self, "data", tuple(self.data))
+
+    @property
+    def taught(self) -> tuple[str, ...]:
+        """The characters this lower layer is taught."""
+        return tuple(d.char for d in self.data)
+
+    @property
+    def n_val_total(self) -> int:
+        return self.n_val * len(self.data)
+
+    def describe(self) -> dict:
+        """The fields as stored with every evaluation. One character: ``data`` is its
+        collect task (as before teaching sets existed); several: a list, and ``taught``."""
+        d = asdict(self)
+        if len(self.data) == 1:
+            d["data"] = d["data"][0]
+        else:
+            d["taught"] = list(self.taught)
+        return d
+
+    def demos(self) -> list:
+        """The demonstrations in training order (see the class docstring)."""
+        if len(self.data) == 1:
+            return list(self.data[0].run())
+        sets = [list(d.run()) for d in self.data]
+        train = [x for s in sets for x in s[: len(s) - self.n_val]]
+        val = [x for s in sets for x in s[len(s) - self.n_val:]]
+        return train + val
+
     @property
     def label(self) -> str:
-        return f"train {self.network} [{self.content}] {self.timing} seed {self.seed}"
+        on = f" on {'+'.join(self.taught)}" if len(self.data) > 1 else ""
+        return f"train {self.network} [{self.content}] {self.timing} seed {self.seed}{on}"
 
     def recipe(self):
         from ..hierarchy.upper_layer import get_timing
@@ -127,12 +177,11 @@ class TrainTask:
         from . import cache
 
         if self not in _MEMO:
-            if not self.data.done():
+            if not all(d.done() for d in self.data):
                 return None, False
-            demos = self.data.run()
             _MEMO[self] = cache.training_status(
-                demos, self.network, self.content, self.recipe(), self.seed, self.threads,
-                self.n_val)[0]
+                self.demos(), self.network, self.content, self.recipe(), self.seed, self.threads,
+                self.n_val_total)[0]
         run_dir = _MEMO[self]
         return run_dir, cache.training_finished(run_dir, self.epochs)
 
@@ -151,10 +200,10 @@ class TrainTask:
 
         t0 = time.perf_counter()
         was_done = self.done()
-        demos = self.data.run()
+        demos = self.demos()
         lower, run_dir = cache.lower_layer(
             demos, self.network, self.content, seed=self.seed, progress=False,
-            recipe=self.recipe(), threads=self.threads, n_val=self.n_val,
+            recipe=self.recipe(), threads=self.threads, n_val=self.n_val_total,
         )
         return {
             "key": run_dir.name,
@@ -175,8 +224,8 @@ class TrainTask:
         recipe = self.recipe()
         params = parameter_count(lower.model)
         length = max(-(-len(d) // recipe.stride) - 1 for d in demos)  # padded coarse steps
-        n_train = (len(demos) - self.n_val) * recipe.stride
-        n_val = self.n_val * recipe.stride
+        n_train = (len(demos) - self.n_val_total) * recipe.stride
+        n_val = self.n_val_total * recipe.stride
         return float(recipe.epochs * (6 * params * n_train * length + 2 * params * n_val * length))
 
 
@@ -208,7 +257,8 @@ class EvalTask:
     @property
     def label(self) -> str:
         t = self.train
-        return (f"run {t.network}[{t.content}] {t.timing} s{t.seed} {self.record.char}"
+        on = f" on {'+'.join(t.taught)}" if len(t.data) > 1 else ""
+        return (f"run {t.network}[{t.content}] {t.timing} s{t.seed}{on} {self.record.char}"
                 f"#{self.record.index} {self.run.label}")
 
     def key(self) -> str:
@@ -259,7 +309,7 @@ class EvalTask:
             "format": "efb_pin.study.eval",
             "version": EVAL_VERSION,
             "key": js.stem,
-            "training": {**asdict(self.train), "key": run_dir.name,
+            "training": {**self.train.describe(), "key": run_dir.name,
                          "best_epoch": lower.config.get("epoch"),
                          "val_loss": lower.config.get("val_loss")},
             "character": self.record.char,
