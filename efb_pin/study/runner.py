@@ -209,20 +209,26 @@ def run(
     workers = workers or os.cpu_count() or 1
     t_start = time.perf_counter()
     rate = matmul_rate(spec.train_threads)  # the training floor's rate, measured first
-    last_write = [time.perf_counter()]
+    # [time of the last write, how long it took]: the outputs of a big study (figures of
+    # 36 characters, hundreds of evaluations read back) take a while to write, so the
+    # intermediate ones are written at most every 60 s and never take over 10 % of a core
+    last_write = [time.perf_counter(), 0.0]
 
-    def outputs(final: bool, stage_seconds=None) -> dict:
+    def outputs(final: bool, stage_seconds=None) -> dict | None:
+        now = time.perf_counter()
+        if not final and not (report and now - last_write[0] > max(60.0, 10 * last_write[1])):
+            return None
         docs = {ev.key(): ev.execute() for ev in plan.evals if ev.done()}  # read back
         missing = [ev.label for ev in plan.evals if not ev.done()]
         timings = {"stages": dict(stage_seconds or {}),
-                   "wall_seconds": time.perf_counter() - t_start,
+                   "wall_seconds": now - t_start,
                    "executor": executor, "workers": workers, "complete": not missing,
                    "training": _training_floor(measured_box.get("m", {}), rate)}
-        if report and (final or time.perf_counter() - last_write[0] > 60):
+        if report:
             from .report import write_study_outputs
 
             write_study_outputs(out, plan, docs, timings, missing)
-            last_write[0] = time.perf_counter()
+            last_write[:] = [time.perf_counter(), time.perf_counter() - now]
         return {"plan": plan, "docs": docs, "missing": missing, "timings": timings}
 
     measured_box: dict = {}
