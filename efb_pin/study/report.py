@@ -297,14 +297,29 @@ README_END = "<!-- /results -->"
 def readme_blocks(results_root: str | Path) -> dict[str, str]:
     """``{"<study>/<part>": markdown}`` for every ``<study>/<part>.json`` under
     ``results_root`` (e.g. ``docs/results``): the text the README holds between
-    ``<!-- results:<study>/<part> -->`` and ``<!-- /results -->``."""
+    ``<!-- results:<study>/<part> -->`` and ``<!-- /results -->``; and each table alone
+    as ``"<study>/<part>#<slug>"`` (:func:`table_slug`), for a README that shows only some
+    of a big part's tables (the report shows them all)."""
     out = {}
     root = Path(results_root)
     for study in sorted(p for p in root.iterdir() if p.is_dir()):
         for part, tables in tables_from_results(study).items():
-            out[f"{study.name}/{part}"] = "\n\n".join(
-                f"*{title}*\n\n{text}" for title, text, _ in tables)
+            texts = [f"*{title}*\n\n{text}" for title, text, _ in tables]
+            out[f"{study.name}/{part}"] = "\n\n".join(texts)
+            for (title, _, _), text in zip(tables, texts):  # one table: <study>/<part>#<slug>
+                slug = table_slug(title)
+                key, n = f"{study.name}/{part}#{slug}", 2
+                while key in out:
+                    key, n = f"{study.name}/{part}#{slug}-{n}", n + 1
+                out[key] = text
     return out
+
+
+def table_slug(title: str) -> str:
+    """The first five words of a table's title, lower case, joined by '-' (the README's
+    name of one table: ``<!-- results:<study>/<part>#<slug> -->``)."""
+    words = "".join(ch if ch.isalnum() else " " for ch in title.lower()).split()
+    return "-".join(words[:5])
 
 
 def update_readme(readme: str, blocks: dict[str, str]) -> str:
