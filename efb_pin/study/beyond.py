@@ -146,7 +146,8 @@ def _alphabet(name: str, docs: list[dict], store: Path | None, novelty_of: dict)
         sel = [d for d in plain if taught(d["training"]) == ts]
         title = name if len(sets) == 1 else f"{name}, taught {ts}"
         fname = name if k == 0 else f"{name}_taught_{ts.replace('+', '')}"
-        t, f, _ = _alphabet_one(title, fname, sel, store, novelty_of.get(ts, {}))
+        t, f, _ = _alphabet_one(title, fname, sel, store, novelty_of.get(ts, {}),
+                                tuple(ts.split("+")))
         tables += t
         figs += f
     if len(sets) > 1:
@@ -252,7 +253,7 @@ def _teaching_figure(name: str, plain: list[dict], sets: list[str]):
 
 
 def _alphabet_one(name: str, fname: str, plain: list[dict], store: Path | None,
-                  novelty_of: dict):
+                  novelty_of: dict, taught_chars: tuple[str, ...] = ()):
     """The table and figures of one teaching set of an alphabet part, and its effects."""
     chars = _ordered(d["character"] for d in plain)
     without = [d for d in plain if not d["run"]["feedback"]]
@@ -364,7 +365,13 @@ def _alphabet_one(name: str, fname: str, plain: list[dict], store: Path | None,
                             textcoords="offset points")
             if len(xs) > 2:
                 r = float(np.corrcoef(xs, ys)[0, 1])
-                ax.set_title(f"Pearson r = {r:+.2f}", fontsize=FONT)
+                title = f"Pearson r = {r:+.2f}"
+                # the taught characters sit apart (near zero novelty) and pull r alone
+                new = np.array([p[3] not in taught_chars for p in pts])
+                if 2 < new.sum() < len(pts):
+                    r_new = float(np.corrcoef(xs[new], ys[new])[0, 1])
+                    title += f" ({r_new:+.2f} without the taught {', '.join(taught_chars)})"
+                ax.set_title(title, fontsize=FONT)
             ax.set_xlabel("novelty: mean distance to the nearest training state [z]",
                           fontsize=FONT)
             ax.set_ylabel(ylabel, fontsize=FONT)
