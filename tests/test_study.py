@@ -187,3 +187,18 @@ def test_ray_executor_gives_identical_result_files(smoke, tmp_path):
     _seed_store(store_ref, store)
     _finish(_study(store, out, "--executor", "ray", "--workers", "2"))
     assert _result_files(out) == _result_files(out_ref)
+
+
+def test_progress_survives_tasks_that_take_longer_than_estimated(capsys):
+    """The bar's total is an estimate: a study whose tasks overrun it must still close
+    (tqdm drops the total once n passes it; a format spec on it raised at the very end)."""
+    from efb_pin.study.runner import _Progress
+
+    plan = expand(PRESETS["smoke"])
+    prog = _Progress(plan, enabled=True)
+    for t in list(prog.todo):
+        prog.todo[t] *= 10  # each task reports ten times its estimate
+        prog.started(t)
+        prog.finished(t)
+    assert prog.bar.n > prog.bar.total or prog.bar.total is None
+    prog.close()

@@ -311,7 +311,10 @@ class _Progress:
         self.enabled = enabled
         self.bar = tqdm(total=round(total), desc=f"study {plan.spec.name}", unit="s",
                         disable=not enabled, position=0,
-                        bar_format="{l_bar}{bar}| {n:.0f}/{total:.0f} task-s [{elapsed}<{remaining}] {postfix}")
+                        # n_fmt/total_fmt, not {total:.0f}: tqdm sets total to None once n
+                        # passes it (the estimates are estimates), and a format spec on
+                        # None raises at the very end of a finished study
+                        bar_format="{l_bar}{bar}| {n_fmt}/{total_fmt} task-s [{elapsed}<{remaining}] {postfix}")
         self.sub = tqdm(total=1, desc="current", disable=not enabled, position=1, leave=False)
         self.running: list = []
 
