@@ -15,7 +15,7 @@ import pytest
 
 from efb_pin.errors import InvalidInput
 from efb_pin.study.runner import expand
-from efb_pin.study.spec import PRESETS, Part, RunVariant, StudySpec, load_spec
+from efb_pin.study.spec import PRESETS, RunVariant, StudySpec, load_spec
 from efb_pin.study.stats import paired_effect
 
 ROOT = Path(__file__).resolve().parents[1]
