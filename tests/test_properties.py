@@ -448,6 +448,23 @@ def test_the_checkers_accept_or_refuse_with_invalid_input(value):
     assert 0 <= s <= MAX_SEED
 
 
+class _Started(Exception):
+    """``collect`` got past every check: its simulation would start here."""
+
+
+def _stop_before_simulating(monkeypatch, tmp_path) -> type[Exception]:
+    """Make ``collect`` raise :class:`_Started` where it would load the robot (so a valid
+    argument set costs nothing), inside ``tmp_path``; returns the exception to catch."""
+    import efb_pin.collect as collect
+
+    def started(*a, **k):
+        raise _Started
+
+    monkeypatch.setattr(collect, "load_crane_x7", started)
+    monkeypatch.chdir(tmp_path)
+    return _Started
+
+
 @BOUNDED
 @given(char=st.one_of(st.text(max_size=3), scalars), n=anything, seed=anything, first=anything,
        out=st.one_of(st.none(), st.sampled_from(["d.h5", "dir/", "/proc/x.h5", "", "a\0b.h5",
@@ -456,14 +473,7 @@ def test_collect_arguments_are_checked_before_any_simulation(monkeypatch, tmp_pa
                                                              first, out):
     import efb_pin.collect as collect
 
-    class Started(Exception):
-        pass
-
-    def started(*a, **k):
-        raise Started
-
-    monkeypatch.setattr(collect, "load_crane_x7", started)
-    monkeypatch.chdir(tmp_path)
+    Started = _stop_before_simulating(monkeypatch, tmp_path)
     try:
         collect.collect_demonstrations(char, n, seed, out=out, first_index=first, progress=False)
     except EfbPinError:
@@ -480,17 +490,9 @@ def test_collect_arguments_are_checked_before_any_simulation(monkeypatch, tmp_pa
     ["--seed", "--demos", "--first-index", "--char", "--out", "-1", "2", "1e3", "99999999999999999999",
      "nan", "A", "/proc/x", "d.h5", "dir/", "--trials", "--epochs"])), max_size=8))
 def test_cli_arguments_end_in_a_message_not_a_traceback(monkeypatch, tmp_path, args, capsys):
-    import efb_pin.collect as collect
     from efb_pin.cli import main
 
-    class Started(Exception):
-        pass
-
-    def started(*a, **k):
-        raise Started
-
-    monkeypatch.setattr(collect, "load_crane_x7", started)
-    monkeypatch.chdir(tmp_path)
+    Started = _stop_before_simulating(monkeypatch, tmp_path)
     for command in ("collect",):
         try:
             code = main([command, "--char", "1", "--out", "d.h5", *args])

@@ -151,9 +151,10 @@ def _alphabet(name: str, docs: list[dict], store: Path | None, novelty_of: dict)
         tables += t
         figs += f
     if len(sets) > 1:
-        tables.append(_teaching_table(name, plain, sets))
+        rows = _teaching_rows(plain, sets)  # bootstraps: once for the table and the figure
+        tables.append(_teaching_table(name, rows, sets))
         if store is not None:
-            figs.append(_teaching_figure(name, plain, sets))
+            figs.append(_teaching_figure(name, rows, sets))
     return tables, figs
 
 
@@ -183,8 +184,7 @@ def _is_run(run: dict, feedback: bool) -> bool:
     return run["feedback"] and run["gain"] == 1.0 and run.get("reading", "previous") == "previous"
 
 
-def _teaching_table(name: str, plain: list[dict], sets: list[str]):
-    rows = _teaching_rows(plain, sets)
+def _teaching_table(name: str, rows: list, sets: list[str]):
     head = ["char"] + [f"IoU 2 mm taught {ts}: w/o → w/" for ts in sets]
     for ts in sets[1:]:
         head += [f"gain of {ts} w/o [95 % CI]", f"gain of {ts} w/ [95 % CI]"]
@@ -226,8 +226,7 @@ def _teaching_table(name: str, plain: list[dict], sets: list[str]):
             f"the sets was taught (IoU 2 mm, pooled over seeds and trials)", "\n".join(md), csv_rows)
 
 
-def _teaching_figure(name: str, plain: list[dict], sets: list[str]):
-    rows = _teaching_rows(plain, sets)
+def _teaching_figure(name: str, rows: list, sets: list[str]):
     fig = _figure(max(6.0, 0.22 * len(rows) + 1.5), 3.4)
     ax = fig.add_subplot()
     _style(ax)
@@ -256,9 +255,8 @@ def _alphabet_one(name: str, fname: str, plain: list[dict], store: Path | None,
                   novelty_of: dict, taught_chars: tuple[str, ...] = ()):
     """The table and figures of one teaching set of an alphabet part, and its effects."""
     chars = _ordered(d["character"] for d in plain)
-    without = [d for d in plain if not d["run"]["feedback"]]
-    with_ = [d for d in plain if d["run"]["feedback"] and d["run"]["gain"] == 1.0
-             and d["run"].get("reading", "previous") == "previous"]
+    without = [d for d in plain if _is_run(d["run"], False)]
+    with_ = [d for d in plain if _is_run(d["run"], True)]
     rows, effects = [], {}
     for c in chars:
         w0 = [d for d in without if d["character"] == c]

@@ -42,6 +42,7 @@ from ..evaluation import (
     ink_polylines,
     rasterize,
 )
+from .tasks import taught
 
 __all__ = [
     "CAPTIONS",
@@ -211,13 +212,7 @@ def _pick_part(parts: dict[str, list[dict]]) -> tuple[str | None, list[dict]]:
 
 def _setup(doc: dict) -> tuple[str, str, str]:
     t = _training(doc)
-    if isinstance(t.get("taught"), list):  # several characters taught
-        taught = "+".join(map(str, t["taught"]))
-    elif isinstance(t.get("data"), dict):  # one: its collect task
-        taught = str(t["data"].get("char", ""))
-    else:
-        taught = ""
-    return str(t.get("content", "")), str(t.get("timing", "")), taught
+    return str(t.get("content", "")), str(t.get("timing", "")), taught(t)
 
 
 def _primary_setup(docs: list[dict]) -> tuple[str, str] | None:

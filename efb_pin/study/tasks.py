@@ -41,10 +41,10 @@ EVAL_VERSION = "1"
 
 def taught(training: dict) -> str:
     """The teaching set of a stored evaluation's ``training``, e.g. ``"A"`` or ``"A+O+L"``."""
-    if "taught" in training:
-        return "+".join(training["taught"])
-    data = training.get("data")
-    return data["char"] if isinstance(data, dict) and "char" in data else ""
+    if isinstance(training.get("taught"), list):  # several characters taught
+        return "+".join(map(str, training["taught"]))
+    data = training.get("data")  # one: its collect task
+    return str(data.get("char", "")) if isinstance(data, dict) else ""
 
 
 _MEMO: dict = {}  # store path -> loaded demonstrations / recording, per process
