@@ -16,6 +16,10 @@ Everything is measured in one run, on the 'A' data of ``efb_pin.study.demonstrat
   (data set-up, input noise, shuffling, validation, checkpoints, loss plot), in
   ``precision="float32"`` and ``precision="bfloat16"`` (CPU autocast), seed 0: wall time,
   wall / floor, the speed-up, and the best validation loss of each;
+* the floor at the recipe's own shapes (``benchmarks/floor.py``): every matrix product of an
+  epoch timed alone as autograd calls it, summed; ``epoch_over_floor`` in the JSON line is the
+  float32 recipe's epoch over it (the issue-16 figure; 1.0 would be an epoch of nothing but
+  its products at the BLAS's own speed);
 * the bare loop: the same MLP, batch shapes, MSE, Adam and number of steps on random
   tensors, nothing else (float32);
 * the LSTM recipe for ``--lstm-epochs`` epochs in each precision, per epoch;
@@ -26,6 +30,9 @@ Everything is measured in one run, on the 'A' data of ``efb_pin.study.demonstrat
   spread (max - min)? With ``--store`` the float32 models of
   seeds 0-2 are the study store's (trained there with this recipe; nothing float32 is
   trained or timed here), so that the paper's 1000 epochs cost one bfloat16 training.
+
+On a CPU without bfloat16 hardware (no AVX-512 BF16, no AMX: an AMD Zen 2, most laptops)
+only float32 is measured: bfloat16 there runs 15x slower than float32, not faster.
 
 Targets: bfloat16 MLP recipe >= 1.7x faster than float32, its best validation loss within 3 %
 of float32's, its IoU within the seed-to-seed spread. With fewer than the paper's 1000 epochs
@@ -60,6 +67,10 @@ from efb_pin.learning import (
     train_lower_layer,
 )
 from efb_pin.learning.train import bfloat16_supported
+
+sys.path.insert(0, str(Path(__file__).parent))
+from bench_demo import cpu_name  # noqa: E402
+from floor import mlp_epoch_floor  # noqa: E402
 
 TARGET_SPEEDUP = 1.7
 TARGET_LOSS_REL = 0.03
@@ -153,14 +164,19 @@ def main(argv=None) -> int:
         if args.threads < 1:
             parser.error("--threads must be >= 1")
         torch.set_num_threads(args.threads)
-    if not bfloat16_supported():
-        print("this CPU does not multiply bfloat16 in hardware: nothing to compare")
+    bf16 = bfloat16_supported()
+    if not bf16 and (args.store or args.iou):
+        print("this CPU does not multiply bfloat16 in hardware: --iou/--store compare bfloat16")
         return 1
 
     threads = torch.get_num_threads()
-    print(f"python {platform.python_version()}, torch {torch.__version__}, numpy {np.__version__}, "
+    print(f"CPU {cpu_name()}, torch capability {torch.backends.cpu.get_cpu_capability()}, "
+          f"python {platform.python_version()}, torch {torch.__version__}, numpy {np.__version__}, "
           f"{platform.machine()}, {os.cpu_count()} CPUs, torch threads {threads}, "
           f"load average {os.getloadavg()[0]:.2f}")
+    if not bf16:
+        print("this CPU does not multiply bfloat16 in hardware (no AVX-512 BF16, no AMX): "
+              "float32 only")
     demos = study.demonstrations("A", 7, 0, progress=False)
     train_demos, val_demos = split_demonstrations(demos)
     tr, va, _ = build_dataset(train_demos, val_demos, UPPER)
@@ -168,11 +184,15 @@ def main(argv=None) -> int:
     d_out = tr.d_out
     bs = Recipe().batch_size
     rows = bs * length
+    precisions = (("float32", torch.float32),) + ((("bfloat16", torch.bfloat16),) if bf16 else ())
     rates = {name: {"hidden": matmul_rate(dt, rows, 200, 200), "1024": matmul_rate(dt, 1024, 1024, 1024)}
-             for name, dt in (("float32", torch.float32), ("bfloat16", torch.bfloat16))}
+             for name, dt in precisions}
     net = make_model("mlp", d_in, d_out)
     flops = mlp_flops(net, n * length, va.inputs.shape[0] * va.inputs.shape[1]) * args.epochs
     floor = {p: flops / rates[p]["hidden"] for p in rates}
+    # the stricter floor: the epoch's own products, each timed alone (benchmarks/floor.py)
+    own = mlp_epoch_floor(net, tr, va, bs, threads)
+    own_floor = own["seconds"] * args.epochs
 
     if args.store and args.iou:
         return store_comparison(args, demos, train_demos, val_demos, rates, floor, flops)
@@ -195,8 +215,8 @@ def main(argv=None) -> int:
 
     wall = {p: mlp[p][1] for p in rates}
     val = {p: mlp[p][0].best_val_loss for p in rates}
-    speedup = wall["float32"] / wall["bfloat16"]
-    loss_rel = val["bfloat16"] / val["float32"] - 1.0
+    speedup = wall["float32"] / wall["bfloat16"] if bf16 else None
+    loss_rel = val["bfloat16"] / val["float32"] - 1.0 if bf16 else None
     print(f"training set: {n} sequences x {length} steps x {d_in} inputs -> {d_out} outputs, "
           f"batch {bs} ({math.ceil(n / bs)} steps/epoch)")
     for p in rates:
@@ -208,6 +228,9 @@ def main(argv=None) -> int:
         print(f"  {p:8s} {wall[p]:7.2f} s  ({1000 * wall[p] / args.epochs:.1f} ms/epoch), "
               f"floor {floor[p]:6.2f} s, wall / floor {wall[p] / floor[p]:5.2f}; best epoch "
               f"{res.best_epoch}, val loss {res.best_val_loss:.5f}")
+    print(f"floor at the recipe's own shapes (float32, {threads} threads): "
+          f"{1000 * own['seconds']:.1f} ms/epoch, {own_floor:.2f} s; epoch / floor "
+          f"{wall['float32'] / own_floor:.2f}")
     print(f"bare loop (float32), {steps} steps {bare_wall:7.2f} s  (recipe / bare "
           f"{wall['float32'] / bare_wall:.2f})")
     for p in rates:
@@ -216,17 +239,24 @@ def main(argv=None) -> int:
     print(f"autonomous trial ('A', {len(upper_a)} steps = {sim:.2f} s simulated, float32 MLP) "
           f"{trial_wall:6.2f} s, real-time factor {sim / trial_wall:.2f} "
           f"({'diverged' if run.diverged else 'no divergence'})")
-    print(f"bfloat16 / float32 speed-up {speedup:5.2f}   target >= {TARGET_SPEEDUP}: "
-          f"{verdict(speedup >= TARGET_SPEEDUP)}")
-    print(f"best val loss, bfloat16 vs float32 {100 * loss_rel:+.2f} %   target within "
-          f"{100 * TARGET_LOSS_REL:.0f} %: {verdict(abs(loss_rel) <= TARGET_LOSS_REL)}")
-    doc = {"bench": "learning", "epochs": args.epochs, "threads": threads,
+    if bf16:
+        print(f"bfloat16 / float32 speed-up {speedup:5.2f}   target >= {TARGET_SPEEDUP}: "
+              f"{verdict(speedup >= TARGET_SPEEDUP)}")
+        print(f"best val loss, bfloat16 vs float32 {100 * loss_rel:+.2f} %   target within "
+              f"{100 * TARGET_LOSS_REL:.0f} %: {verdict(abs(loss_rel) <= TARGET_LOSS_REL)}")
+    doc = {"bench": "learning", "cpu": cpu_name(),
+           "torch_capability": torch.backends.cpu.get_cpu_capability(),
+           "epochs": args.epochs, "threads": threads,
+           "epoch_ms": round(1000 * wall["float32"] / args.epochs, 1),
+           "floor_epoch_ms": round(1000 * own["seconds"], 1),
+           "epoch_over_floor": round(wall["float32"] / own_floor, 2),
            "flops": flops, "matmul_gflops": {p: {k: round(v / 1e9, 1) for k, v in r.items()}
                                             for p, r in rates.items()},
            "wall_s": {p: round(w, 2) for p, w in wall.items()},
            "wall_over_floor": {p: round(wall[p] / floor[p], 2) for p in rates},
-           "speedup_bf16": round(speedup, 2), "best_val_loss": val,
-           "val_loss_rel_bf16": round(loss_rel, 4), "bare_loop_s": round(bare_wall, 2),
+           "speedup_bf16": None if speedup is None else round(speedup, 2), "best_val_loss": val,
+           "val_loss_rel_bf16": None if loss_rel is None else round(loss_rel, 4),
+           "bare_loop_s": round(bare_wall, 2),
            "lstm_s_per_epoch": {p: round(v, 2) for p, v in lstm.items()},
            "trial_rtf": round(sim / trial_wall, 2),
            "load_average": round(os.getloadavg()[0], 2)}

@@ -286,9 +286,8 @@ def collect_demonstrations(
     store belongs to the first command). The final file is written whole at the end and the
     partial store removed.
     """
-    from tqdm.auto import tqdm
-
     from ._io import check_writable, remove_stale_temporaries
+    from ._progress import progress_bar
 
     char = _check_char(char)
     if not isinstance(n_demos, (int, np.integer)) or isinstance(n_demos, bool) or n_demos < 1:
@@ -317,7 +316,8 @@ def collect_demonstrations(
         robot = load_crane_x7()
         demos = []
         indices = range(first_index, first_index + n_demos)
-        for i in tqdm(indices, desc=f"collect {char!r}", disable=not progress):
+        bar = progress_bar(indices, desc=f"collect {char!r}", unit="demo", disable=not progress)
+        for i in bar:
             demo = store.get(i) if store is not None else None
             if demo is None:
                 demo = record_demonstration(char, seed, i, setup, robot)

@@ -6,8 +6,9 @@ destination must be the old complete output or the new complete one (byte for by
 a mix, never half a file), a SIGINT must end with a message rather than a traceback, and a
 rerun of the same command must finish the work, leave nothing else behind (no
 ``.partial`` folder, no temporary file) and give exactly the uninterrupted result. The
-default suite runs one kill per command (and both signals for ``collect``); ``-m slow``
-runs every command with both signals at several random points.
+``-m integration`` runs one kill per command (and both signals for ``collect``) and the
+SIGTERM resume, ~40 s of subprocesses; ``-m slow`` runs every command with every signal at
+several random points. .ci/run runs both; the default run neither.
 """
 
 from __future__ import annotations
@@ -59,10 +60,17 @@ def snapshot(path: Path):
 
 
 @pytest.fixture(scope="module")
-def outputs(tmp_path_factory):
-    """For each command, the old complete output and the new one (made in-process)."""
-    ref = tmp_path_factory.mktemp("reference")
-    out = {}
+def outputs(run_once):
+    """For each command, the old complete output and the new one (made in-process, once per
+    test run: the kills are spread over the workers, the references are not made again)."""
+    ref = run_once("fault_references", _references)
+    out = {(name, label): snapshot(destination(name, ref / f"{name}_{label}"))
+           for name in ("collect", "train", "run") for label in ("old", "new")}
+    assert all(out[n, "old"] != out[n, "new"] for n in ("collect", "train", "run"))
+    return ref, out
+
+
+def _references(ref: Path) -> None:
     for name in ("collect", "train", "run"):
         for label, variant in (("old", True), ("new", False)):
             work = ref / f"{name}_{label}"
@@ -74,13 +82,10 @@ def outputs(tmp_path_factory):
                 assert main(command(name, variant=variant)) == 0
             finally:
                 os.chdir(here)
-            out[name, label] = snapshot(destination(name, work))
         if name == "collect":  # the demonstrations the other commands use
             shutil.copy(ref / "collect_new" / "d.h5", ref / "data.h5")
         if name == "train":
             shutil.copytree(ref / "train_new" / "run", ref / "ckpt")
-    assert all(out[n, "old"] != out[n, "new"] for n in ("collect", "train", "run"))
-    return ref, out
 
 
 def _inputs(work: Path, ref: Path) -> None:
@@ -161,6 +166,7 @@ def kill_and_rerun(name: str, sig: int, rng: random.Random, outputs, tmp_path: P
     assert leftovers(base, name) == [], "left behind after the rerun"
 
 
+@pytest.mark.integration
 @pytest.mark.parametrize("name, sig", [
     ("collect", signal.SIGKILL),
     ("collect", signal.SIGINT),
@@ -179,6 +185,7 @@ def test_killed_anywhere_with_any_signal(outputs, tmp_path, name, sig, point):
     kill_and_rerun(name, sig, random.Random(f"{name}{sig}{point}{time.time()}"), outputs, tmp_path)
 
 
+@pytest.mark.integration
 def test_sigterm_keeps_finished_demonstrations_and_says_so(tmp_path):
     """SIGTERM (a batch system's stop) during a collect: the finished demonstrations stay in
     the partial store, the message says how to resume, the rerun records only the rest."""

@@ -90,6 +90,7 @@ def test_paired_effect_is_paired_and_clustered():
 
 
 # ----------------------------------------------------------------------------- end to end
+# Three smoke studies in subprocesses, each on every core: -m integration (.ci/run runs them).
 
 
 def _study(store: Path, out: Path, *extra: str, **kw) -> subprocess.Popen:
@@ -114,15 +115,21 @@ def _result_files(out: Path) -> dict[str, bytes]:
 
 
 @pytest.fixture(scope="module")
-def smoke(tmp_path_factory):
-    """The smoke preset, run once locally (the other tests compare against it)."""
-    base = tmp_path_factory.mktemp("smoke")
-    store, out = base / "store", base / "out"
-    t0 = time.perf_counter()
-    _finish(_study(store, out))
-    return store, out, time.perf_counter() - t0
+def smoke(run_once):
+    """The smoke preset, run once locally (the other tests compare against it), once for the
+    whole test run: the workers that run the other two tests wait for it rather than run
+    their own at the same time."""
+
+    def build(base: Path) -> None:
+        t0 = time.perf_counter()
+        _finish(_study(base / "store", base / "out"))
+        (base / "seconds").write_text(f"{time.perf_counter() - t0}")
+
+    base = run_once("smoke", build)
+    return base / "store", base / "out", float((base / "seconds").read_text())
 
 
+@pytest.mark.integration
 def test_smoke_writes_every_output(smoke):
     store, out, seconds = smoke
     print(f"smoke study: {seconds:.0f} s")
@@ -152,6 +159,7 @@ def _seed_store(src: Path, dst: Path) -> None:
         shutil.copy2(f, dst / f.name)
 
 
+@pytest.mark.integration
 def test_a_killed_study_resumes_without_redoing_finished_tasks(smoke, tmp_path):
     store, out_ref, _ = smoke
     store2, out2 = tmp_path / "store", tmp_path / "out"
@@ -180,6 +188,7 @@ def test_a_killed_study_resumes_without_redoing_finished_tasks(smoke, tmp_path):
     assert _result_files(out2) == _result_files(out_ref)
 
 
+@pytest.mark.integration
 def test_ray_executor_gives_identical_result_files(smoke, tmp_path):
     pytest.importorskip("ray")
     store_ref, out_ref, _ = smoke
@@ -187,6 +196,39 @@ def test_ray_executor_gives_identical_result_files(smoke, tmp_path):
     _seed_store(store_ref, store)
     _finish(_study(store, out, "--executor", "ray", "--workers", "2"))
     assert _result_files(out) == _result_files(out_ref)
+
+
+@pytest.mark.integration
+def test_a_store_from_another_cpu_is_reused_and_says_so(smoke, tmp_path):
+    """The decision for a store made elsewhere: reuse it (its keys hold no machine), do not
+    recompute, and name the other code path in timings.json and report.html."""
+    import shutil
+
+    store_ref, out_ref, _ = smoke
+    store, out = tmp_path / "store", tmp_path / "out"
+    shutil.copytree(store_ref, store)
+    other = {"cpu_model": "AMD EPYC 7B12", "torch_cpu_capability": "AVX2",
+             "numpy_blas_core": "Zen"}
+    evals = sorted((store / "eval").glob("*.json"))
+    assert evals
+    for i, f in enumerate(evals):  # one made before machines were recorded, the rest elsewhere
+        doc = json.loads(f.read_text())
+        doc.pop("machine", None)
+        if i:
+            doc["machine"] = other
+        f.write_text(json.dumps(doc))
+    mtimes = {f: f.stat().st_mtime_ns for f in store.rglob("*") if f.is_file()
+              and f.suffix in (".json", ".npz", ".safetensors", ".h5") and "rates" not in f.name}
+    _finish(_study(store, out))
+    for f, m in mtimes.items():
+        assert f.stat().st_mtime_ns == m, f"{f.relative_to(store)} was recomputed"
+    assert _result_files(out) == _result_files(out_ref)
+    machines = json.loads((out / "results" / "timings.json").read_text())["machines"]
+    lines = {m["code_path"]: m for m in machines}
+    assert lines["AMD EPYC 7B12; torch AVX2; OpenBLAS Zen"]["evaluations"] == len(evals) - 1
+    assert lines["not recorded"]["evaluations"] == 1 and not lines["not recorded"]["here"]
+    html = (out / "report.html").read_text()
+    assert "AMD EPYC 7B12; torch AVX2; OpenBLAS Zen" in html and "not bit for bit" in html
 
 
 def test_progress_survives_tasks_that_take_longer_than_estimated(capsys):

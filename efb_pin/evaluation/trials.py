@@ -136,7 +136,7 @@ def evaluate(
 ) -> Evaluation:
     """Run ``trials`` autonomous trials (seeds seed, seed+1, ...) of ``lower`` replaying the
     upper layer's ``recording``, and compute the metrics."""
-    from tqdm.auto import tqdm
+    from .._progress import progress_bar
 
     if isinstance(trials, bool) or not isinstance(trials, (int, np.integer)) or trials < 1:
         raise InvalidInput(f"trials must be a positive integer, got {trials!r}")
@@ -145,7 +145,8 @@ def evaluate(
     rows = []
     run = first = None
     label = "w/ feedback" if settings.feedback else "w/o feedback"
-    for i in tqdm(range(trials), desc=f"{recording.character!r} {label}", disable=not progress):
+    for i in progress_bar(range(trials), desc=f"{recording.character!r} {label}", unit="trial",
+                        disable=not progress):
         run = run_autonomous(lower, recording, settings, seed=seed + i)
         rows.append(trial_metrics(run, recording, lower))
         first = first or run

@@ -53,14 +53,20 @@ steps); version-1 checkpoints were trained on the next-step input and are refuse
 
 #: Sidecar keys that differ between the checkpoints of one run (the rest is the run's identity).
 PER_CHECKPOINT_KEYS = ("epoch", "train_loss", "val_loss", "which", "run_id", "weights_sha256")
+#: Sidecar keys that say where a run ran, not what it is (the CPU code path,
+#: :func:`efb_pin._version.machine_info`): kept out of its identity, so that the same training
+#: gives the same ``run_id`` and, weights equal, byte-identical weights on any machine.
+MACHINE_KEYS = ("machine",)
 _META_KEYS = ("format", "model", "upper", "epoch")
 
 
 def run_identity(sidecar: dict) -> str:
     """The identity of the training a sidecar belongs to: a hash of every key except the
-    per-checkpoint ones (:data:`PER_CHECKPOINT_KEYS`), i.e. data hashes, settings, seed,
-    thread count and versions. Two checkpoints of one run share it."""
-    base = {k: v for k, v in sidecar.items() if k not in PER_CHECKPOINT_KEYS}
+    per-checkpoint ones (:data:`PER_CHECKPOINT_KEYS`) and the machine's
+    (:data:`MACHINE_KEYS`), i.e. data hashes, settings, seed, thread count and versions.
+    Two checkpoints of one run share it."""
+    skip = PER_CHECKPOINT_KEYS + MACHINE_KEYS
+    base = {k: v for k, v in sidecar.items() if k not in skip}
     text = json.dumps(base, sort_keys=True, allow_nan=True, default=repr)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 

@@ -33,11 +33,11 @@ from pathlib import Path
 import numpy as np
 import torch
 from torch import nn
-from tqdm import tqdm
 
 from .._checks import check_seed
 from .._io import PARTIAL_SUFFIX, StagedDir, atomic_path, check_output_dir, write_text_atomic
-from .._version import __version__
+from .._progress import progress_bar
+from .._version import __version__, machine_info
 from ..recording import Demonstration
 from ..errors import InvalidInput, TrainingDiverged, check_choice
 from ..presets import Recipe
@@ -273,6 +273,8 @@ def _train(train_demos, val_demos, model, upper, recipe, seed, out_dir, progress
         **({} if precision == "float32" else {"precision": precision}),
         "efb_pin_version": __version__,
         "torch_version": torch.__version__,
+        # where it was trained (CPU, code paths): stored beside, never in the run identity
+        "machine": machine_info(),
     }
     history: dict[str, list] = {
         "epoch": [],
@@ -321,7 +323,7 @@ def _train(train_demos, val_demos, model, upper, recipe, seed, out_dir, progress
     torch.utils.deterministic.fill_uninitialized_memory = False
     bar = None
     try:
-        bar = tqdm(
+        bar = progress_bar(
             range(1, recipe.epochs + 1),
             disable=not progress,
             desc=f"train {model} [{upper}]",

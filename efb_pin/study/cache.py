@@ -260,20 +260,31 @@ def run_study(
     upper_content: str = "theta,dtheta,tau",
     train_char: str = "A",
     progress: bool = True,
+    threads: int | None = None,
 ) -> tuple[StudyResult, Demonstration]:
     """Collect 'A' demonstrations, train the lower layer, and run ``char`` autonomously with
-    and without error feedback (``trials`` each)."""
-    from ..evaluation.trials import evaluate
+    and without error feedback (``trials`` each).
+
+    The one training runs on ``threads`` torch threads (default: torch's own count, every
+    physical core: a single training has the machine to itself; recorded in the store's key
+    and the sidecar, so a training on another thread count is another entry). The trials run
+    in lockstep (:func:`~efb_pin.hierarchy.batch.evaluate_batch`, each trial the same bits as
+    run alone)."""
+    import torch
+
+    from ..hierarchy.batch import evaluate_batch
     from ..hierarchy.runtime import RunSettings
 
     char = _check_char(char)
+    threads = torch.get_num_threads() if threads is None else threads
     demos = demonstrations(train_char, 7, seed, progress=progress)
-    lower, run_dir = lower_layer(demos, model, upper_content, epochs, seed, progress)
+    lower, run_dir = lower_layer(demos, model, upper_content, epochs, seed, progress,
+                                 threads=threads)
     upper = upper_recording(char, seed)
     base = RunSettings(feedback=False, feedback_mode=feedback_mode, feedback_gain=feedback_gain)
     fb = RunSettings(feedback=True, feedback_mode=feedback_mode, feedback_gain=feedback_gain)
-    without = evaluate(lower, upper, base, trials, seed=1000 + seed, progress=progress)
-    withfb = evaluate(lower, upper, fb, trials, seed=1000 + seed, progress=progress)
+    without = evaluate_batch(lower, upper, base, trials, seed=1000 + seed)
+    withfb = evaluate_batch(lower, upper, fb, trials, seed=1000 + seed)
     info = {
         "character": char,
         "trained_on": train_char,
@@ -286,6 +297,7 @@ def run_study(
         "checkpoint": str(run_dir.name),
         "upper_recording_index": UPPER_INDEX,
         "n_training_demos": len(demos),
+        "train_threads": int(threads),
     }
     return StudyResult(char, model, without, withfb, info), upper
 

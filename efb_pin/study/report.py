@@ -222,6 +222,36 @@ def _versions() -> dict:
     return {**software_versions(), "torch": torch.__version__}
 
 
+def machines_of(docs) -> list[dict]:
+    """The CPU code paths the evaluation documents ``docs`` were computed on:
+    ``[{"code_path", "evaluations", "here"}]``, most evaluations first; ``here`` says whether
+    it is this machine's.
+
+    A store is reused wherever it is read (its keys hold no machine): evaluations made on
+    another CPU are taken as they are, not recomputed. They agree with a recomputation here
+    within the golden tolerances (``tests/test_golden.py``), not bit for bit, so the report
+    says where they came from."""
+    from .._version import code_path, machine_info
+
+    here = code_path(machine_info())
+    counts: dict[str, int] = {}
+    for doc in docs:
+        line = code_path(doc.get("machine"))
+        counts[line] = counts.get(line, 0) + 1
+    return [{"code_path": k, "evaluations": n, "here": k == here}
+            for k, n in sorted(counts.items(), key=lambda kv: -kv[1])]
+
+
+def machines_table(machines: list[dict]) -> str:
+    """Markdown table of :func:`machines_of`, with the note on what a mixed store means."""
+    rows = "\n".join(f"| {m['code_path']} | {m['evaluations']} | {'yes' if m['here'] else 'no'} |"
+                     for m in machines)
+    return ("Some evaluations were read from a store made on another CPU code path (or before "
+            "machines were recorded): they are reused, not recomputed, and agree with a "
+            "recomputation here within the golden tolerances, not bit for bit.\n\n"
+            "| CPU code path | evaluations | this machine |\n|---|---|---|\n" + rows)
+
+
 def _commit() -> str | None:
     try:
         r = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5,
@@ -246,8 +276,8 @@ def write_study_outputs(out: Path, plan, docs: dict, timings: dict, missing=()) 
     novelty = novelty_by_char(plan)  # only parts with ten or more characters
     parts = {}
     for name, evs in plan.parts.items():
-        # wall times differ from run to run: they go to timings.json, not into the results
-        part_docs = [{k: v for k, v in docs[ev.key()].items() if k != "seconds"}
+        # wall times and machines differ from run to run: timings.json, not the results
+        part_docs = [{k: v for k, v in docs[ev.key()].items() if k not in ("seconds", "machine")}
                      for ev in evs if ev.key() in docs]
         parts[name] = part_docs
         write_text_atomic(res_dir / f"{name}.json", json.dumps(
@@ -257,8 +287,10 @@ def write_study_outputs(out: Path, plan, docs: dict, timings: dict, missing=()) 
             indent=1, allow_nan=False) + "\n", overwrite=True)
     write_text_atomic(res_dir / "spec.json", json.dumps(plan.spec.to_dict(), indent=1) + "\n",
                       overwrite=True)
+    machines = machines_of(docs.values())
     write_text_atomic(res_dir / "timings.json", json.dumps(
-        {**timings, "missing": list(missing)}, indent=1) + "\n", overwrite=True)
+        {**timings, "missing": list(missing), "machines": machines}, indent=1) + "\n",
+        overwrite=True)
     all_tables = []
     for name, tables in tables_from_results(res_dir).items():
         md = []
@@ -280,6 +312,8 @@ def write_study_outputs(out: Path, plan, docs: dict, timings: dict, missing=()) 
     from .beyond import extra_figures
 
     figures += extra_figures(parts, cache_dir(), fig_dir, novelty)
+    if any(not m["here"] for m in machines):
+        all_tables.append(("where the evaluations ran", machines_table(machines)))
     if missing:
         all_tables.append(("not yet run", "| evaluation |\n|---|\n" + "\n".join(
             f"| {m} |" for m in missing)))

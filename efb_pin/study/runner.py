@@ -300,22 +300,26 @@ def _measure(measured: dict, task, seconds: float, result) -> None:
 
 class _Progress:
     """The whole study's bar (weighted by estimated task time: its ETA is the study's) and
-    the current training's epoch bar (read from its run folder)."""
+    the current training's epoch bar (read from its run folder). Off a terminal (a log)
+    the study's bar prints a line now and then and the current one stays quiet."""
 
     def __init__(self, plan: Plan, enabled: bool):
-        from tqdm.auto import tqdm
+        from .._progress import progress_bar
 
         self.rates = _rates()
         self.todo = {t: estimate(t, self.rates) for t in plan.all_tasks() if not t.done()}
         total = sum(self.todo.values())
         self.enabled = enabled
-        self.bar = tqdm(total=round(total), desc=f"study {plan.spec.name}", unit="s",
-                        disable=not enabled, position=0,
-                        # n_fmt/total_fmt, not {total:.0f}: tqdm sets total to None once n
-                        # passes it (the estimates are estimates), and a format spec on
-                        # None raises at the very end of a finished study
-                        bar_format="{l_bar}{bar}| {n_fmt}/{total_fmt} task-s [{elapsed}<{remaining}] {postfix}")
-        self.sub = tqdm(total=1, desc="current", disable=not enabled, position=1, leave=False)
+        self.bar = progress_bar(total=round(total), desc=f"study {plan.spec.name}", unit="s",
+                                disable=not enabled, position=0,
+                                # n_fmt/total_fmt, not {total:.0f}: tqdm sets total to None
+                                # once n passes it (the estimates are estimates), and a format
+                                # spec on None raises at the very end of a finished study
+                                bar_format="{l_bar}{bar}| {n_fmt}/{total_fmt} task-s "
+                                           "[{elapsed}<{remaining}] {postfix}")
+        # log=False: in a log, its lines every poll would bury the study's
+        self.sub = progress_bar(total=1, desc="current", disable=not enabled, position=1,
+                                leave=False, log=False)
         self.running: list = []
 
     def started(self, task) -> None:

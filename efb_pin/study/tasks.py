@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from .._io import write_bytes_atomic, write_text_atomic
+from .._version import machine_info
 from .spec import RunVariant
 
 __all__ = ["TRIAL_SEED", "CollectTask", "EvalTask", "RecordTask", "TrainTask", "taught"]
@@ -321,6 +322,8 @@ class EvalTask:
             "trials": ev.trials,
             "summary": ev.summary,
             "seconds": seconds,
+            # where the trials ran: beside the key, never in it (a store moves between machines)
+            "machine": machine_info(),
         }
         from ..state import USED_JOINTS
 

@@ -1,0 +1,100 @@
+"""The floor of a training: the matrix products of one epoch of the MLP recipe, each timed
+alone at the recipe's own shapes, on the same threads, in the same run.
+
+Why this floor and not FLOPs over one matmul rate: the recipe's products are not all the
+square (rows, 200) x (200, 200) of the hidden layers. The first and last layers have 36-wide
+sides, the weight gradients are (200, rows) x (rows, in) reductions over ten thousand rows,
+and the last batch of an epoch has 2 sequences, not 16; their FLOP rates differ by up to 3x on
+one CPU, and differently on another. Timing each product as PyTorch calls it (``x @ Wᵀ`` with a
+transposed weight view, ``gᵀ @ x``, ``g @ W``), best of several calls, and summing gives the
+time the epoch would take if it did nothing but its matrix products at the speed the BLAS
+reaches at those shapes: tanh, its derivative, the loss, Adam, the noise, the shuffling and
+the validation's bookkeeping are what a training spends above it.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import torch
+from torch import nn
+
+
+def mlp_epoch_products(net: nn.Module, n_train: int, length: int, n_val: int, val_length: int,
+                       batch: int) -> list[tuple[str, tuple[int, int, int], int]]:
+    """The matrix products of one MLP epoch as ``(kind, (m, k, n), count)``.
+
+    ``kind`` is ``"fwd"`` (``x (m, k) @ Wᵀ (k, n)`` plus bias), ``"grad_w"``
+    (``gᵀ (m, k) @ x (k, n)``) or ``"grad_x"`` (``g (m, k) @ W (k, n)``). Training: every
+    minibatch of ``batch`` sequences of ``length`` steps (the last one smaller), forward,
+    weight gradients of every layer, input gradients of all but the first; validation:
+    one forward pass over ``n_val`` sequences of ``val_length`` steps.
+    """
+    layers = [m for m in net.modules() if isinstance(m, nn.Linear)]
+    sizes = [batch] * (n_train // batch) + ([n_train % batch] if n_train % batch else [])
+    out: dict[tuple[str, tuple[int, int, int]], int] = {}
+
+    def add(kind, shape):
+        out[(kind, shape)] = out.get((kind, shape), 0) + 1
+
+    for b in sizes:
+        rows = b * length
+        for i, layer in enumerate(layers):
+            fin, fout = layer.in_features, layer.out_features
+            add("fwd", (rows, fin, fout))
+            add("grad_w", (fout, rows, fin))
+            if i > 0:
+                add("grad_x", (rows, fout, fin))
+    for layer in layers:
+        add("fwd", (n_val * val_length, layer.in_features, layer.out_features))
+    return [(kind, shape, count) for (kind, shape), count in out.items()]
+
+
+def _product(kind: str, shape: tuple[int, int, int]):
+    """A closure calling the product as autograd does, on random float32 operands."""
+    m, k, n = shape
+    if kind == "fwd":
+        x, w, bias = torch.randn(m, k), torch.randn(n, k), torch.randn(n)
+        return lambda: torch.addmm(bias, x, w.t())
+    if kind == "grad_w":
+        g, x = torch.randn(k, m), torch.randn(k, n)
+        return lambda: g.t().mm(x)
+    g, w = torch.randn(m, k), torch.randn(k, n)
+    return lambda: g.mm(w)
+
+
+def time_products(products, threads: int, seconds_each: float = 0.2) -> float:
+    """Seconds of one epoch's products on ``threads`` torch threads: each product's best
+    time over repeated calls (for about ``seconds_each`` s) times its count, summed."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(threads)
+    try:
+        total = 0.0
+        for kind, shape, count in products:
+            f = _product(kind, shape)
+            f()
+            best, end = math.inf, time.perf_counter() + seconds_each
+            while time.perf_counter() < end or best == math.inf:
+                t0 = time.perf_counter()
+                f()
+                best = min(best, time.perf_counter() - t0)
+            total += best * count
+        return total
+    finally:
+        torch.set_num_threads(before)
+
+
+def products_flops(products) -> float:
+    """FLOPs of the products (2 m k n each)."""
+    return float(sum(2 * m * k * n * c for _, (m, k, n), c in products))
+
+
+def mlp_epoch_floor(net: nn.Module, train, val, batch: int, threads: int) -> dict:
+    """``{"seconds", "flops", "products"}`` of one MLP epoch on ``train``/``val``
+    (:class:`~efb_pin.learning.dataset.SequenceDataset`), its products timed on ``threads``."""
+    n, length = train.inputs.shape[:2]
+    nv, lv = val.inputs.shape[:2]
+    prods = mlp_epoch_products(net, n, length, nv, lv, batch)
+    return {"seconds": time_products(prods, threads), "flops": products_flops(prods),
+            "products": len(prods)}
