@@ -53,7 +53,7 @@ float32 pieces in their 7th digit and nothing else. The tolerances in :data:`TOL
 the code-path spread with a margin and well below what a 1 % change of a friction
 coefficient, of a controller gain or of the learning rate does;
 ``test_a_one_percent_change_fails`` checks the second half of that sentence every run.
-``.ci/run`` runs this file under two selected code paths besides the native one.
+``.ci/run`` runs this file under the two other code paths (``python tests/test_golden.py --ci``).
 """
 
 from __future__ import annotations
@@ -401,7 +401,27 @@ def _measure() -> None:
     print(json.dumps({"tolerance": TOL, **rows}, indent=1))
 
 
+def _ci() -> int:
+    """Run this file's tests under every selected code path but the native one (the native
+    run is the README's test command); exit status 1 if any fails."""
+    failed = []
+    for name, env in CODE_PATHS.items():
+        if not env:
+            continue
+        print(f"golden tests under the {name} code path: "
+              + " ".join(f"{k}={v!r}" for k, v in env.items()), flush=True)
+        r = subprocess.run([sys.executable, "-m", "pytest", "-p", "no:xdist", "-p",
+                            "no:cacheprovider", "-q", __file__], env={**os.environ, **env})
+        if r.returncode:
+            failed.append(name)
+    print("golden tests: " + (f"FAILED under {', '.join(failed)}" if failed
+                              else f"passed under {', '.join(n for n in CODE_PATHS if n != 'native')}"))
+    return 1 if failed else 0
+
+
 if __name__ == "__main__":
+    if "--ci" in sys.argv:
+        sys.exit(_ci())
     if "--write" in sys.argv:
         GOLDEN.write_text(json.dumps(fingerprints(), indent=1) + "\n")
         print(f"wrote {GOLDEN}")
