@@ -336,7 +336,9 @@ def readme_blocks(results_root: str | Path) -> dict[str, str]:
     of a big part's tables (the report shows them all)."""
     out = {}
     root = Path(results_root)
-    for study in sorted(p for p in root.iterdir() if p.is_dir()):
+    # a study's folder has its spec.json; others (docs/results/speed/: benchmark figures)
+    # hold no tables
+    for study in sorted(p for p in root.iterdir() if p.is_dir() and (p / "spec.json").exists()):
         for part, tables in tables_from_results(study).items():
             texts = [f"*{title}*\n\n{text}" for title, text, _ in tables]
             out[f"{study.name}/{part}"] = "\n\n".join(texts)
