@@ -3,18 +3,21 @@
 Parsing only: each command checks its arguments and its output path before any work and
 hands them to the library function that does the work (the demo's own steps are in
 :mod:`efb_pin.demo`). Errors end with a one-line message and exit status 2; Ctrl-C and
-SIGTERM end with a line saying what was kept (status 130 / 143).
+SIGTERM end with a line saying what was kept (status 130 / 143): the first signal stops
+the command at its loops' next safe point (:mod:`efb_pin._stop`), a second one at once.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import signal
 import sys
 from pathlib import Path
 
 from ._checks import check_int, check_seed
+from ._stop import stop_on_signals
 from .demo import add_demo_arguments, run_demo
 from .errors import EfbPinError
 
@@ -224,24 +227,42 @@ def _on_sigterm(signum, frame):
     raise _Terminated()
 
 
-def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+@contextlib.contextmanager
+def _raise_on_sigterm():
+    """SIGTERM raises where the program is (the study's way: its pool and Ray shut down
+    on the exception; its workers do not check :func:`efb_pin._stop.check_stop`)."""
     prev = None
     try:
         prev = signal.signal(signal.SIGTERM, _on_sigterm)
     except ValueError:  # not the main thread: leave the signal alone
         pass
     try:
-        return args.func(args)
+        yield
+    finally:
+        if prev is not None:
+            signal.signal(signal.SIGTERM, prev)
+
+
+def _sigterm(exc: BaseException) -> bool:
+    return isinstance(exc, _Terminated) or getattr(exc, "signum", None) == signal.SIGTERM
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    # collect, train, run and demo stop at their loops' next safe point (efb_pin._stop)
+    guard = _raise_on_sigterm() if args.func is _cmd_study else stop_on_signals()
+    try:
+        with guard:
+            return args.func(args)
     except KeyboardInterrupt as exc:
-        what = "terminated (SIGTERM)" if isinstance(exc, _Terminated) else "interrupted"
+        what = "terminated (SIGTERM)" if _sigterm(exc) else "interrupted"
         hint = getattr(args, "_hint", None)
         try:
             text = hint(args) if hint else ""
         except Exception:  # noqa: BLE001 - the hint must not hide the interruption
             text = ""
         print(f"\nefb-pin: {what}" + (f"; {text}" if text else ""), file=sys.stderr)
-        return 143 if isinstance(exc, _Terminated) else 130
+        return 143 if _sigterm(exc) else 130
     except EfbPinError as exc:
         print(f"efb-pin: error: {exc}", file=sys.stderr)
         return 2
@@ -249,9 +270,6 @@ def main(argv: list[str] | None = None) -> int:
         where = f": {exc.filename}" if exc.filename else ""
         print(f"efb-pin: error: {exc.strerror or exc}{where}", file=sys.stderr)
         return 1
-    finally:
-        if prev is not None:
-            signal.signal(signal.SIGTERM, prev)
 
 
 if __name__ == "__main__":

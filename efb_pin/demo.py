@@ -134,8 +134,11 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m efb_pin.demo", description=__doc__)
     add_demo_arguments(p)
     args = p.parse_args(argv)
+    from ._stop import stop_on_signals
+
     try:
-        return run_demo(args)
+        with stop_on_signals():  # the first Ctrl-C stops at a safe point, a second at once
+            return run_demo(args)
     except KeyboardInterrupt:
         print("\ninterrupted; nothing was written to the demo folder", file=sys.stderr)
         return 130

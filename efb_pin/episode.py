@@ -28,6 +28,7 @@ from time import perf_counter
 
 import numpy as np
 
+from ._stop import check_stop
 from .control.bilateral import BilateralController
 from .control.hybrid import HybridController
 from .dynamics.model import RobotModel
@@ -325,7 +326,9 @@ class Episode:
         n_steps = int(n_steps)
         self.recorder.reserve(self.k + n_steps)
         tick = self.tick
-        for _ in range(n_steps):
+        for i in range(n_steps):
+            if not i & 255:  # every 0.5 s of simulated time: a signal's stop (efb_pin._stop)
+                check_stop()
             tick()
         return self
 

@@ -30,6 +30,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from .._stop import check_stop
 from ..control.hybrid import HybridController
 from ..dynamics.batch import BatchPlant
 from ..dynamics.model import RobotModel
@@ -178,6 +179,7 @@ def _run_batch(lower, recording, settings, seeds, robot, board, gains, substeps,
         sensed[0, k, rows], sensed[1, k, rows], sensed[2, k, rows] = s.theta, s.omega, s.tau
         length[rows] = k + 1
         if k % stride == 0:
+            check_stop()  # once per network step: a signal's stop (efb_pin._stop)
             j = k // stride
             f_j = arm_state(s)
             first = None

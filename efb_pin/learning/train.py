@@ -37,6 +37,7 @@ from torch import nn
 from .._checks import check_seed
 from .._io import PARTIAL_SUFFIX, StagedDir, atomic_path, check_output_dir, write_text_atomic
 from .._progress import progress_bar
+from .._stop import check_stop
 from .._version import __version__, machine_info
 from ..recording import Demonstration
 from ..errors import InvalidInput, TrainingDiverged, check_choice
@@ -335,6 +336,7 @@ def _train(train_demos, val_demos, model, upper, recipe, seed, out_dir, progress
             noisy = add_input_noise(train.inputs, recipe.noise_var, gen)
             total = 0.0
             for start in range(0, n, bs):
+                check_stop()  # between minibatches, never inside torch (efb_pin._stop)
                 idx = perm[start : start + bs]
                 if autocast is None:
                     pred, _ = net(noisy[idx])
