@@ -4,9 +4,12 @@ A *drawing* is a list of polylines of pen-tip positions on the board [m], each o
 shape (n, 2) (x to the right, y up). :func:`ink_polylines` turns a simulated pen-tip
 trace into a drawing. Two drawings are compared on ONE shared :class:`Canvas`:
 
-* :func:`iou_of_drawings` rasterises both with a round pen of width ``pen_width`` and
-  returns intersection over union of the inked pixels (the paper's IoU,
-  B^upper ∩ B^output / B^upper ∪ B^output);
+* :func:`iou_of_drawings` inks both with a round pen of width ``pen_width`` and returns
+  intersection over union of the inks (the paper's IoU, B^upper ∩ B^output / B^upper ∪
+  B^output): by default of their pixels on the canvas, with ``method="geometry"`` of
+  their exact areas (:mod:`.geometry`, within 2e-4 of exact geometry, where the default
+  raster's IoU is about +0.01 too high on real drawings at a 2 mm pen);
+* :func:`ink_area` is the exact area of one drawing's ink;
 * :func:`save_comparison_png` writes the paper-style overlay image.
 
 Distances and joint-angle errors are in :mod:`efb_pin.evaluation.metrics`.
@@ -14,8 +17,9 @@ Distances and joint-angle errors are in :mod:`efb_pin.evaluation.metrics`.
 Raster convention: pixel (row, col) covers the board square
 ``x in [x_min + col / px_per_m, x_min + (col + 1) / px_per_m)`` and
 ``y in (y_max - (row + 1) / px_per_m, y_max - row / px_per_m]``; rows go top-down, so
-board y up is image up. A pixel is inked when its centre lies within half the pen
-width of a polyline (the exact Minkowski sum of the path and a disk).
+board y up is image up. With ``rasterize(method="exact")`` a pixel is inked when its
+centre lies within half the pen width of a polyline (the Minkowski sum of the path and a
+disk, sampled at the pixel centres); the default OpenCV raster approximates the same set.
 """
 
 from __future__ import annotations
@@ -31,13 +35,16 @@ import numpy as np
 
 from .._checks import check_array, check_number
 from .._io import check_writable, write_bytes_atomic
-from ..errors import InvalidInput
+from ..errors import InvalidInput, check_choice
+from .geometry import ink_areas
 
 __all__ = [
     "DEFAULT_PEN_WIDTH",
     "DEFAULT_PX_PER_M",
+    "IOU_METHODS",
     "Canvas",
     "as_drawing",
+    "ink_area",
     "ink_polylines",
     "iou",
     "iou_of_drawings",
@@ -55,6 +62,11 @@ MAX_CANVAS_PIXELS = 100_000_000
 #: Colours of :func:`save_comparison_png`, BGR.
 REFERENCE_BGR = (170, 170, 255)
 OUTPUT_BGR = (0, 0, 0)
+
+#: Choices of ``iou_of_drawings(method=...)``: the two rasters of :func:`rasterize`, and
+#: the exact areas of :mod:`.geometry`. The study's evaluation uses the first (its committed
+#: results were made with it).
+IOU_METHODS = ("opencv", "exact", "geometry")
 
 Polylines = Sequence[np.ndarray]
 
@@ -285,7 +297,9 @@ def rasterize(
         ``"opencv"`` (default): ``cv2.polylines`` with round caps (``cv2.circle``) drawn at
         4x and averaged down. ``"exact"``: every pixel whose centre lies within half the
         pen width of the path (numpy); the two agree to a fraction of a pixel and the
-        tests use one to check the other.
+        tests use one to check the other. Either is a picture: the IoU of two rasters is
+        off the exact geometry's by a pixel's share of the pen width (see
+        :func:`iou_of_drawings`, whose ``method="geometry"`` is the exact one).
 
     Returns
     -------
@@ -327,13 +341,27 @@ def iou(a: np.ndarray, b: np.ndarray) -> float:
     return int(np.count_nonzero(x & y)) / union
 
 
+def ink_area(polylines: Polylines, pen_width: float = DEFAULT_PEN_WIDTH) -> float:
+    """Area [m²] of a drawing's ink: the board points within ``pen_width / 2`` [m] of a polyline.
+
+    Exact geometry (round caps and joins; a one-point polyline is a disk), integrated by
+    the scanlines of :mod:`.geometry`: a straight stroke of length L gives
+    L * w + pi * w² / 4, a lone dot pi * w² / 4, both to a relative 1e-5 (measured on
+    300 random ones of each at 1-6 mm).
+    """
+    lines = as_drawing(polylines, "polylines")
+    width = check_number(pen_width, "pen_width", positive=True)
+    return ink_areas(lines, [], width)[0]
+
+
 def iou_of_drawings(
     ref_polylines: Polylines,
     out_polylines: Polylines,
     pen_width: float = DEFAULT_PEN_WIDTH,
     px_per_m: float = DEFAULT_PX_PER_M,
+    method: str = "opencv",
 ) -> float:
-    """IoU of two drawings rasterised with the same pen on one shared canvas.
+    """IoU of two drawings inked with the same round pen.
 
     Parameters
     ----------
@@ -344,17 +372,44 @@ def iou_of_drawings(
     pen_width:
         Pen diameter [m].
     px_per_m:
-        Raster resolution [px/m].
+        Raster resolution [px/m] of the raster methods (checked, but not used by
+        ``"geometry"``).
+    method:
+        One of :data:`IOU_METHODS`.
+
+        * ``"opencv"`` (default, the one the committed results use) and ``"exact"``: the
+          pixel IoU of :func:`rasterize` on one shared canvas (``px_per_m``); a pen
+          narrower than a pixel is widened to one. Against exact geometry at 0.25 mm
+          pixels, ``"opencv"`` scored +0.009 and +0.013 too high on two real drawings at
+          2 mm (+0.008 and +0.033 at 1 mm, +0.006 and +0.007 at 4 mm: its strokes come
+          out about a quarter pixel too wide) and up to +0.06 on jittery test traces;
+          ``"exact"`` -0.008 and +0.004 at 2 mm, and up to 0.05 on axis-parallel strokes
+          and dots (whole pixel columns in or out).
+        * ``"geometry"``: |A ∩ B| / |A ∪ B| of the exact inked sets A, B — the board points
+          within ``pen_width / 2`` of a polyline (round caps and joins, dots as disks) —
+          with no raster and no pixel (``px_per_m`` is not used): every scanline's inked
+          length is exact, only the integration across the scanlines (:mod:`.geometry`,
+          at least 32 per pen width) approximates. Measured against shapely (GEOS
+          buffers, 64 segments per quarter circle): within 2e-4 on straight, curved,
+          crossing, dotted, dense jittery 2 ms, disjoint and nested test drawings at 1-6
+          mm pens and within 4e-5 on real recordings; tests/test_iou_exact.py holds it
+          to ±0.003. 20-30 ms per IoU of two real drawings (~3300 points each) at any
+          pen width, no slower than the OpenCV raster at 2 mm.
 
     Returns
     -------
     IoU in [0, 1]; 0.0 when the output drawing is empty or too far away to touch the
-    reference. Raises :class:`InvalidInput` if the shared canvas would exceed
-    :data:`MAX_CANVAS_PIXELS` (e.g. an output scribbled over metres of board).
+    reference. Raises :class:`InvalidInput` if the shared canvas of a raster method would
+    exceed :data:`MAX_CANVAS_PIXELS` (e.g. an output scribbled over metres of board), if
+    the drawings of ``"geometry"`` would need more than
+    :data:`~efb_pin.evaluation.geometry.MAX_SCANLINES` scanlines (a runaway, 125 m across
+    at 1 mm), or for an unknown ``method``.
     """
+    check_choice("method", method, IOU_METHODS)
     ref = as_drawing(ref_polylines, "ref_polylines")
     out = as_drawing(out_polylines, "out_polylines")
     width = check_number(pen_width, "pen_width", positive=True)
+    check_number(px_per_m, "px_per_m", positive=True)
     if not ref:
         raise InvalidInput("ref_polylines is empty: the reference drawing has no ink")
     if not out:
@@ -365,8 +420,12 @@ def iou_of_drawings(
     )
     if np.any(gap > width):  # inks cannot touch: skip the (possibly huge) raster
         return 0.0
+    if method == "geometry":
+        area_ref, area_out, area_union = ink_areas(ref, out, width)
+        # |A ∩ B| = |A| + |B| - |A ∪ B|; rounding can leave it a hair below 0 or above |A ∪ B|
+        return min(1.0, max(0.0, (area_ref + area_out - area_union) / area_union))
     canvas = Canvas.around(ref, out, margin=width, px_per_m=px_per_m)
-    return iou(rasterize(ref, canvas, width), rasterize(out, canvas, width))
+    return iou(rasterize(ref, canvas, width, method), rasterize(out, canvas, width, method))
 
 
 # ----------------------------------------------------------------------------- images
