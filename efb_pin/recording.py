@@ -36,6 +36,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import uuid
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -44,7 +45,7 @@ from typing import Any
 import numpy as np
 
 from ._checks import check_array, short_repr
-from ._io import atomic_path
+from ._io import atomic_path, check_writable, write_bytes_atomic
 from ._version import __version__
 from .errors import InvalidInput
 from .state import N_JOINTS
@@ -257,7 +258,14 @@ def save_demonstrations(
         else:
             encoded[key] = _to_json(value, f"attrs[{key!r}]")
 
-    with atomic_path(path, overwrite) as tmp, h5py.File(tmp, "w") as f:
+    check_writable(path, overwrite, probe=False)  # before building anything
+    # Built in memory (HDF5's core driver, no backing file) and written by Python: on a full
+    # disk HDF5's own writes printed 22 tracebacks and crashed the process (signal 11, issue
+    # 23), while Python's write raises OSError (ENOSPC, EIO) and atomic_path removes the
+    # temporary file. The image is byte for byte the file HDF5 writes to disk; it is held in
+    # memory once (about 1 MB per demonstration of a character).
+    with h5py.File(f"efb_pin-{uuid.uuid4().hex}.h5", "w", driver="core",
+                   backing_store=False) as f:
         f.attrs["format"] = FORMAT
         f.attrs["schema_version"] = SCHEMA_VERSION
         f.attrs["efb_pin_version"] = __version__
@@ -275,7 +283,9 @@ def save_demonstrations(
             g.attrs["meta"] = _to_json(demo.meta, f"demos[{i}].meta")
             for key, arr in demo.arrays().items():
                 g.create_dataset(key, data=arr, compression="gzip", compression_opts=4)
-    return Path(path)
+        f.flush()
+        image = f.id.get_file_image()
+    return write_bytes_atomic(path, image, overwrite)
 
 
 def _open(path: str | os.PathLike):
