@@ -97,6 +97,27 @@ def _probe_folder(folder: Path, what: str) -> None:
         os.unlink(probe)
 
 
+def _follow_link(p: Path, what: str) -> Path:
+    """``p`` itself, or, if ``p`` is a symbolic link, the path it points to.
+
+    Outputs are written THROUGH a link: the file or folder the link names is replaced (built
+    beside it, then renamed onto it) and the link stays as the user made it. Renaming onto
+    the link itself would replace the link by the new output, or, for a folder, move the
+    link aside and then fail to delete it (``rmtree`` refuses links) after all the work. A
+    dangling link is written through too (its target is created), unless the target's
+    folder does not exist: that is refused before any work.
+    """
+    if not p.is_symlink():
+        return p
+    target = p.resolve()
+    if not target.exists() and not target.parent.is_dir():
+        raise InvalidInput(
+            f"{what} {p} is a symbolic link to {os.readlink(p)}, whose folder does not exist; "
+            "point the link at a folder that exists, or give the real path"
+        )
+    return target
+
+
 def check_writable(path: str | os.PathLike, overwrite: bool = False, probe: bool = True) -> Path:
     """Check that ``path`` may be written as a file; return it as a :class:`Path`.
 
@@ -111,7 +132,7 @@ def check_writable(path: str | os.PathLike, overwrite: bool = False, probe: bool
         raise InvalidInput("the output path is empty")
     if text.endswith(("/", os.sep)) or (os.altsep and text.endswith(os.altsep)):
         raise InvalidInput(f"output path {text!r} ends with '/': expected a file path, not a folder")
-    p = Path(text)
+    p = _follow_link(Path(text), "output path")
     if p.is_dir():
         raise InvalidInput(f"output path {p} is a directory, expected a file path")
     if p.exists() and not overwrite:
@@ -251,13 +272,14 @@ def check_output_dir(
 ) -> Path:
     """Check, before any work, that folder ``final`` may be (re)written with files ``names``.
 
-    Refused: a path that is a file (:class:`InvalidInput`); a folder that holds anything
+    A symbolic link is followed (the folder it names is the one replaced; the link stays),
+    and the returned path is that folder. Refused: a path that is a file (:class:`InvalidInput`); a folder that holds anything
     without ``overwrite`` (:class:`FileExistsRefused`); a folder holding files that are not
     ``names`` even with ``overwrite`` (replacing the folder whole would delete them); a
     place where no folder can be made (e.g. under /proc, a read-only mount).
     """
     names = tuple(names)
-    p = Path(final)
+    p = _follow_link(Path(final), what)
     if p.exists() and not p.is_dir():
         raise InvalidInput(f"{what} {p} exists and is a file, not a folder; choose a folder path")
     if p.is_dir():
