@@ -74,3 +74,9 @@ def check_choice(name: str, value, choices: Iterable) -> None:
     choices = list(choices)
     if value not in choices:
         raise InvalidInput(f"{name}={value!r} is not valid; choose one of {choices}")
+
+
+class StoreEntryDamaged(UserWarning):
+    """A warning: an entry of the content-addressed store failed its checks (unreadable,
+    changed since it was written, or another entry's file under its name) and is being
+    computed again rather than used."""

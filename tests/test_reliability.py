@@ -224,11 +224,15 @@ def test_3_a_folder_mixing_two_runs_is_refused(tmp_path, trained):
 def test_3_an_unfinished_run_is_refused_unless_asked(tmp_path, trained, upper_file, capsys):
     """A folder whose last.json stopped short of the recipe's epochs (what an interrupted
     training of an older efb_pin left in place) is refused by ``run``."""
+    from efb_pin.learning import load_lower_layer
+    from efb_pin.learning.checkpoint import save_checkpoint
+
     out = copy_run(trained[0], tmp_path / "run")
-    for name in ("best.json", "last.json"):
-        side = json.loads((out / name).read_text())
+    model = load_lower_layer(out).model
+    for name in ("best", "last"):  # re-saved whole: a consistent checkpoint of that run
+        side = json.loads((out / f"{name}.json").read_text())
         side["recipe"]["epochs"] = 1000
-        (out / name).write_text(json.dumps(side))
+        save_checkpoint(out / f"{name}.safetensors", model, side, overwrite=True)
     args = ["run", "--checkpoint", str(out), "--char", "1", "--trials", "1",
             "--upper-data", str(upper_file), "--out", str(tmp_path / "res")]
     assert main(args) == 2

@@ -28,7 +28,7 @@ from pathlib import Path
 import torch
 from torch import nn
 
-from .._checks import short_repr
+from .._checks import check_path, short_repr
 from .._io import check_writable, write_bytes_atomic, write_text_atomic
 from ..errors import CheckpointError, EfbPinError, InvalidInput, UnfinishedRun, check_choice
 from ..state import STATE_DIM
@@ -251,7 +251,7 @@ def load_lower_layer(
         check_choice("expect_model", expect_model, MODEL_KINDS)
     if expect_upper is not None:
         check_choice("expect_upper", expect_upper, UPPER_CONTENTS)
-    p = Path(path)
+    p = check_path(path, "checkpoint path")
     try:
         is_dir = p.is_dir()
     except (OSError, ValueError) as exc:
@@ -364,4 +364,13 @@ def load_lower_layer(
         norm = Normalizer.from_dict(cfg["normalizer"])
     except (EfbPinError, TypeError, ValueError) as exc:
         raise CheckpointError(f"{weights}: the sidecar's normalizer is invalid: {exc}") from exc
+    # last, so that a damaged value gets its own message above; this catches a plausible one
+    if "run_id" in cfg and run_identity(cfg) != cfg["run_id"]:
+        # run_id hashes every setting that shapes the network's behaviour (normaliser,
+        # recipe, timing, data hashes, ...): a sidecar edited after it was written differs
+        raise CheckpointError(
+            f"the sidecar of {weights} was changed after it was written: its contents hash to "
+            f"run {run_identity(cfg)}, it says run {cfg['run_id']} (normaliser, recipe or other "
+            "settings edited); train it again"
+        )
     return LowerLayer(net, norm, upper, cfg)

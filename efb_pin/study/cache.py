@@ -90,17 +90,65 @@ def upper_recording_path(
     return cache_dir() / f"upper_{char}_{index}_{key}.h5"
 
 
+def damaged(entry: Path, why: str) -> None:
+    """Say (a :class:`~efb_pin.errors.StoreEntryDamaged` warning) that a store entry is
+    computed again instead of used."""
+    import warnings
+
+    from ..errors import StoreEntryDamaged
+
+    warnings.warn(f"store entry {entry.name} {why}: computing it again", StoreEntryDamaged,
+                  stacklevel=3)
+
+
+def _digest_path(path: Path) -> Path:
+    return path.with_name(path.name + ".sha256")
+
+
+def _save_checked(path: Path, demos: list[Demonstration]) -> None:
+    """Write a store file and, beside it, the SHA-256 of its bytes (``<file>.sha256``)."""
+    from .._io import write_text_atomic
+
+    save_demonstrations(path, demos, overwrite=True)
+    digest = hashlib.sha256(path.read_bytes()).hexdigest()
+    write_text_atomic(_digest_path(path), digest + "\n", overwrite=True)
+
+
+def _load_checked(path: Path) -> list[Demonstration] | None:
+    """The demonstrations of a store file, or None (with a warning) if the file is
+    unreadable or its bytes are not those its ``.sha256`` was written for. A file without
+    one (a store older than the check) is read as it is."""
+    from ..errors import InvalidInput
+
+    digest = _digest_path(path)
+    try:
+        if digest.exists():
+            want = digest.read_text().strip()
+            got = hashlib.sha256(path.read_bytes()).hexdigest()
+            if got != want:
+                damaged(path, f"was changed after it was written (SHA-256 {got[:12]}..., "
+                        f"recorded {want[:12]}...)")
+                return None
+        return load_demonstrations(path)
+    except (InvalidInput, OSError) as exc:
+        damaged(path, f"is unreadable ({exc})")
+        return None
+
+
 def demonstrations(
     char: str, n_demos: int = 7, seed: int = 0, setup: CollectionSetup = CollectionSetup(),
     progress: bool = True,
 ) -> list[Demonstration]:
-    """The training demonstrations of ``char`` (indices 0..n-1), from the cache if there."""
+    """The training demonstrations of ``char`` (indices 0..n-1), from the cache if there
+    and intact (:func:`_load_checked`), else collected (again)."""
     char = _check_char(char)
     path = demonstrations_path(char, n_demos, seed, setup)
     if path.exists():
-        return load_demonstrations(path)
+        demos = _load_checked(path)
+        if demos is not None:
+            return demos
     demos = collect_demonstrations(char, n_demos, seed, setup=setup, progress=progress)
-    save_demonstrations(path, demos, overwrite=True)
+    _save_checked(path, demos)
     return demos
 
 
@@ -112,9 +160,11 @@ def upper_recording(
     char = _check_char(char)
     path = upper_recording_path(char, seed, index, setup)
     if path.exists():
-        return load_demonstrations(path)[0]
+        demos = _load_checked(path)
+        if demos is not None:
+            return demos[0]
     demo = record_demonstration(char, seed, index, setup)
-    save_demonstrations(path, [demo], overwrite=True)
+    _save_checked(path, [demo])
     return demo
 
 
@@ -183,14 +233,24 @@ def lower_layer(
     check_choice("model", model, ("mlp", "lstm"))
     if recipe is None:
         recipe = Recipe(epochs=epochs)
+    from ..errors import CheckpointError
+
     run_dir, done = training_status(demos, model, upper, recipe, seed, threads, n_val)
-    if done:
-        return load_lower_layer(run_dir, expect_model=model, expect_upper=upper), run_dir
+
+    def stored():  # the finished training in the store, or None if it fails its checks
+        try:
+            return load_lower_layer(run_dir, expect_model=model, expect_upper=upper)
+        except CheckpointError as exc:
+            damaged(run_dir, f"fails its checks ({exc})")
+            return None
+
+    if done and (lower := stored()) is not None:
+        return lower, run_dir
     # Two processes sharing a store (two studies, or workers on a cluster) must not train
     # into the same folder: the second waits for the first and then loads its result.
     with _locked(run_dir.with_name(run_dir.name + ".lock")):
-        if training_finished(run_dir, recipe.epochs):
-            return load_lower_layer(run_dir, expect_model=model, expect_upper=upper), run_dir
+        if training_finished(run_dir, recipe.epochs) and (lower := stored()) is not None:
+            return lower, run_dir
         train, val = split_demonstrations(demos, len(demos) - n_val, n_val)
         res = train_lower_layer(
             train, val, model=model, upper=upper, recipe=recipe, seed=seed, out_dir=run_dir,

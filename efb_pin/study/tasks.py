@@ -246,6 +246,25 @@ def run_settings(run: RunVariant):
                        board_offset=run.board_offset, torque_scale=run.torque_scale, **kw)
 
 
+def _stored_eval(js: Path) -> dict | None:
+    """A stored evaluation document, or None (with a warning: it is computed again) if it
+    is unreadable, of another format or version, or another key's document copied under
+    this name (its ``key`` is its file name's)."""
+    from .cache import damaged
+
+    try:
+        doc = json.loads(js.read_text())
+    except (OSError, ValueError) as exc:
+        damaged(js, f"is unreadable ({exc})")
+        return None
+    if not isinstance(doc, dict) or doc.get("format") != "efb_pin.study.eval" \
+            or doc.get("version") != EVAL_VERSION or doc.get("key") != js.stem:
+        found = doc.get("key") if isinstance(doc, dict) else type(doc).__name__
+        damaged(js, f"is not this evaluation's document (it holds key {found!r})")
+        return None
+    return doc
+
+
 @dataclass(frozen=True)
 class EvalTask:
     """``trials`` autonomous trials of a trained lower layer writing one recording."""
@@ -290,7 +309,9 @@ class EvalTask:
         """Run the trials (or read them from the store); returns the stored document."""
         js, npz = self.paths()
         if js.exists() and npz.exists():
-            return json.loads(js.read_text())
+            doc = _stored_eval(js)
+            if doc is not None:
+                return doc
         from ..hierarchy.batch import evaluate_batch
         from ..learning.checkpoint import load_lower_layer
 
