@@ -16,7 +16,7 @@ import signal
 import sys
 from pathlib import Path
 
-from ._checks import check_int, check_seed
+from ._checks import MAX_EPOCHS, MAX_THREADS, MAX_TRIALS, check_int, check_seed
 from ._stop import stop_on_signals
 from .demo import add_demo_arguments, run_demo
 from .errors import EfbPinError
@@ -25,7 +25,7 @@ from .errors import EfbPinError
 def _cmd_collect(a) -> int:
     from .collect import collect_demonstrations
 
-    a._hint = _collect_hint
+    a._hint = _collect_hint  # --demos is bounded by collect_demonstrations (MAX_DEMOS)
     demos = collect_demonstrations(a.char, a.demos, a.seed, out=a.out, overwrite=a.overwrite,
                                    first_index=a.first_index)
     print(f"wrote {len(demos)} demonstrations of {a.char!r} to {a.out}")
@@ -52,10 +52,11 @@ def _cmd_train(a) -> int:
     from .presets import Recipe
 
     check_seed(a.seed, "--seed", minimum=-(2**63))  # torch's range
-    for name in ("epochs", "n_train", "n_val"):
+    check_int(a.epochs, "--epochs", 1, MAX_EPOCHS)  # each bound's cost: efb_pin._checks
+    for name in ("n_train", "n_val"):
         check_int(getattr(a, name), "--" + name.replace("_", "-"), 1)
     if a.threads is not None:
-        check_int(a.threads, "--threads", 1)
+        check_int(a.threads, "--threads", 1, MAX_THREADS)
     t = get_timing(a.timing)
     recipe = Recipe(epochs=a.epochs, horizon=t.horizon, refresh=t.refresh)
     check_output_dir(a.out, a.overwrite, RUN_FILES, "run folder")
@@ -80,7 +81,7 @@ def _cmd_run(a) -> int:
     from .study.tasks import TRIAL_SEED
 
     _check_char(a.char)
-    trials = check_int(a.trials, "--trials", 1)
+    trials = check_int(a.trials, "--trials", 1, MAX_TRIALS)  # its cost: efb_pin._checks
     # the trials use seeds seed + 1000 .. seed + 1000 + trials - 1; without --upper-data the
     # upper recording is collected with the seed (index 100)
     check_seed(a.seed, "--seed", offset=TRIAL_SEED + trials - 1)

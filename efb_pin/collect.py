@@ -11,7 +11,15 @@ from pathlib import Path
 
 import numpy as np
 
-from ._checks import check_int
+from ._checks import (
+    MAX_DEMOS,
+    MAX_SUBSTEPS,
+    MAX_VARIATION,
+    check_instance,
+    check_int,
+    check_number,
+    check_path,
+)
 from ._version import __version__, software_versions
 from .dynamics.kinematics import solve_ik
 from .dynamics.model import RobotModel, load_crane_x7
@@ -28,13 +36,35 @@ from .recording import ArmRecord, Demonstration, load_demonstrations, save_demon
 
 @dataclass(frozen=True)
 class CollectionSetup:
-    """Everything that shapes a demonstration besides the seed (all immutable presets)."""
+    """Everything that shapes a demonstration besides the seed (all immutable presets).
+
+    Attributes:
+        board: The follower's :class:`~efb_pin.dynamics.whiteboard.Whiteboard`.
+        gains: The :class:`~efb_pin.presets.ControlGains` of both arms.
+        style: The person's :class:`~efb_pin.presets.OperatorStyle`.
+        variation_amount: How far each demonstration's seeded
+            :class:`~efb_pin.operator.plan.Variation` strays from nominal, 0 to
+            :data:`~efb_pin._checks.MAX_VARIATION` (1: the paper's).
+        substeps: Plant integration substeps per control period, 1 to
+            :data:`~efb_pin._checks.MAX_SUBSTEPS`.
+    """
 
     board: Whiteboard = Whiteboard()
     gains: ControlGains = CRANE_X7_RIG
     style: OperatorStyle = OperatorStyle()
     variation_amount: float = 1.0
     substeps: int = 2
+
+    def __post_init__(self):
+        # checked only, never converted: the setup is part of a collection's identity
+        check_instance(self.board, "CollectionSetup.board", Whiteboard,
+                       hint="; e.g. Whiteboard() or Whiteboard.from_dict(settings.to_dict())")
+        check_instance(self.gains, "CollectionSetup.gains", ControlGains,
+                       hint="; e.g. efb_pin.CRANE_X7_RIG or get_gains('crane_x7_rig')")
+        check_instance(self.style, "CollectionSetup.style", OperatorStyle)
+        check_number(self.variation_amount, "CollectionSetup.variation_amount", minimum=0,
+                     maximum=MAX_VARIATION)
+        check_int(self.substeps, "CollectionSetup.substeps", 1, MAX_SUBSTEPS)
 
 
 def max_collection_seed(last_index: int) -> int:
@@ -102,6 +132,9 @@ def record_demonstration(
     seed = check_collection_seed(seed, index)
     if not isinstance(setup, CollectionSetup):
         raise InvalidInput(f"setup must be a CollectionSetup, got {type(setup).__name__}")
+    check_instance(robot, "robot", RobotModel, none=True)
+    check_instance(variation, "variation", Variation, none=True)
+    check_instance(recorder, "recorder", Recorder, none=True)
     robot = robot or load_crane_x7()
     var = variation if variation is not None else Variation.draw(
         (seed, index), setup.variation_amount
@@ -290,15 +323,14 @@ def collect_demonstrations(
     from ._progress import progress_bar
 
     char = _check_char(char)
-    if not isinstance(n_demos, (int, np.integer)) or isinstance(n_demos, bool) or n_demos < 1:
-        raise InvalidInput(f"n_demos must be a positive integer, got {n_demos!r}")
-    n_demos = int(n_demos)
+    n_demos = check_int(n_demos, "n_demos", 1, MAX_DEMOS)  # MAX_DEMOS: memory, time
     first_index = check_int(first_index, "first_index")
     seed = check_collection_seed(seed, first_index + n_demos - 1)
     if not isinstance(setup, CollectionSetup):
         raise InvalidInput(f"setup must be a CollectionSetup, got {type(setup).__name__}")
     store = None
     if out is not None:
+        check_path(out, "out")  # its type; the text itself goes on (a trailing / is refused)
         out = check_writable(out, overwrite)  # fail before minutes of simulation, not after
         remove_stale_temporaries(out)
         identity = {

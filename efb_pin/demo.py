@@ -36,14 +36,14 @@ def check_demo_arguments(a) -> Path:
     """Check every argument of the demo and its output folder before any work; return the
     folder (an ``--out`` given is used as it is: refused if it holds files, unless
     ``--overwrite``; the default one is a fresh ``efb_pin_demo/<char>_<model>_seed<seed>``)."""
-    from ._checks import check_int, check_number, check_seed
+    from ._checks import MAX_EPOCHS, MAX_TRIALS, check_int, check_number, check_seed
     from ._io import check_output_dir
     from .operator.characters import _check_char
     from .study.tasks import TRIAL_SEED
 
     _check_char(a.char)
-    trials = check_int(a.trials, "--trials", 1)
-    check_int(a.epochs, "--epochs", 1)
+    trials = check_int(a.trials, "--trials", 1, MAX_TRIALS)  # the bounds' costs: efb_pin._checks
+    check_int(a.epochs, "--epochs", 1, MAX_EPOCHS)
     check_number(a.feedback_gain, "--feedback-gain")
     # the recordings use the seed, the trials seed + 1000 .. seed + 1000 + trials - 1
     check_seed(a.seed, "--seed", offset=TRIAL_SEED + trials - 1)

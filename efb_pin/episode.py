@@ -28,6 +28,7 @@ from time import perf_counter
 
 import numpy as np
 
+from ._checks import check_instance, check_int, short_repr
 from ._stop import check_stop
 from .control.bilateral import BilateralController
 from .control.hybrid import HybridController
@@ -103,6 +104,11 @@ class Recorder:
         partners: bool = False,
         nv: int = N_JOINTS,
     ):
+        if (isinstance(names, (str, bytes)) or not hasattr(names, "__iter__")
+                or not all(isinstance(n, str) and n for n in names)):
+            raise InvalidInput(f"names must be a tuple of arm names (str), e.g. ('leader', "
+                               f"'follower'), got {short_repr(names)}")
+        nv = check_int(nv, "nv", 1, 64)
         self.names = tuple(names)
         if board is not None and board not in self.names:
             raise InvalidInput(f"board={board!r} is not one of the arms {list(self.names)}")
@@ -258,7 +264,13 @@ class Episode:
         hand: Hand | None = None,
         recorder: Recorder | None = None,
     ):
-        self.arms = tuple(arms)
+        from ._checks import check_items
+
+        self.arms = tuple(check_items(arms, "arms", Arm))
+        for what, fn in (("partners", partners), ("hand", hand)):
+            if not callable(fn) and not (what == "hand" and fn is None):
+                raise InvalidInput(f"{what} must be a callable (k, ...), got {short_repr(fn)}")
+        check_instance(recorder, "recorder", Recorder, none=True)
         if not self.arms:
             raise InvalidInput("an Episode needs at least one Arm")
         dts = {arm.plant.dt for arm in self.arms} | {arm.controller.gains.dt for arm in self.arms}
@@ -333,6 +345,24 @@ class Episode:
         return self
 
 
+def _is_int(v) -> bool:
+    return isinstance(v, (int, np.integer)) and not isinstance(v, bool)
+
+
+def _check_episode_args(robot, gains, seed, recorder, plant_seed) -> None:
+    """The checks :class:`Plant` does not do itself (its own come first otherwise: a seed
+    of the wrong type would end in a TypeError before them)."""
+    from .dynamics.plant import MAX_SEED
+
+    check_instance(robot, "robot", RobotModel, hint="; e.g. load_crane_x7()")
+    check_instance(gains, "gains", ControlGains, hint="; e.g. CRANE_X7_RIG")
+    check_instance(recorder, "recorder", Recorder, none=True)
+    if not _is_int(seed) or not 0 <= plant_seed <= MAX_SEED:
+        top = MAX_SEED if plant_seed is seed else (MAX_SEED - 1) // 2
+        raise InvalidInput(f"seed={short_repr(seed)} must be an int from 0 to {top} (the plants' "
+                           "seeds must fit 2**63 - 1)")
+
+
 def bilateral_episode(
     robot: RobotModel,
     board: Whiteboard | None,
@@ -359,6 +389,7 @@ def bilateral_episode(
             joint state and the follower's pen tip, or None for no hand.
         recorder: Records the ticks (arms ``"leader"``, ``"follower"``).
     """
+    _check_episode_args(robot, gains, seed, recorder, 2 * seed + 1 if _is_int(seed) else seed)
     leader = Plant(robot, None, dt=gains.dt, substeps=substeps, q0=q0, seed=2 * seed,
                    angle_noise=angle_noise)
     follower = Plant(robot, board, dt=gains.dt, substeps=substeps, q0=q0, seed=2 * seed + 1,
@@ -392,6 +423,10 @@ def follower_episode(
     Args are those of :func:`bilateral_episode`; ``seed`` seeds the follower's encoders and
     the arm is called ``"follower"``.
     """
+    _check_episode_args(robot, gains, seed, recorder, seed)
+    if not callable(partners):
+        raise InvalidInput(f"partners must be a callable partners(k, states) -> states, got "
+                           f"{short_repr(partners)}")
     plant = Plant(robot, board, dt=gains.dt, substeps=substeps, q0=q0, seed=seed,
                   angle_noise=angle_noise)
     control = HybridController(robot, gains, plant.measure())

@@ -25,7 +25,17 @@ from typing import Any
 
 import numpy as np
 
-from ._checks import check_array, check_int, check_number
+from ._checks import (
+    MAX_BATCH_SIZE,
+    MAX_DT,
+    MAX_EPOCHS,
+    MAX_STRIDE,
+    MAX_TIMING_STEPS,
+    MIN_DT,
+    check_array,
+    check_int,
+    check_number,
+)
 from .errors import InvalidInput, check_choice
 from .hierarchy.error_feedback import READINGS
 from .hierarchy.upper_layer import UpperTiming
@@ -45,6 +55,20 @@ __all__ = [
     "get_gains",
     "get_preset",
 ]
+
+
+def _check_text(value, name: str) -> None:
+    if not isinstance(value, str):
+        raise InvalidInput(f"{name}={value!r} must be a str, got a {type(value).__name__}")
+
+
+def _check_numbers(obj, table: dict) -> None:
+    """Check each field of ``obj`` named in ``table`` (name -> check_number keywords); the
+    values are only checked, never converted (they enter identities and stored results as
+    given)."""
+    cls = type(obj).__name__
+    for name, kw in table.items():
+        check_number(getattr(obj, name), f"{cls}.{name}", **kw)
 
 
 def _from_dict(cls, d: dict, tuples: tuple[str, ...] = ()):
@@ -75,7 +99,9 @@ class ControlGains:
             (2: the upper-arm twist J3), or None.
         locked_angle: Its set-point [rad].
         lock_kp, lock_kd: Gains of that position loop [1/s², 1/s] (full J_n, no /2).
-        dt: Control period [s].
+        dt: Control period [s], from 1e-4 (10 kHz) to 0.02 (50 Hz).
+
+    The four gain arrays have one entry per joint, the gains >= 0 and the cut-offs > 0.
     """
 
     name: str
@@ -91,10 +117,27 @@ class ControlGains:
     note: str = ""
 
     def __post_init__(self):
+        _check_text(self.name, "ControlGains.name")
+        _check_text(self.note, "ControlGains.note")
+        n = None
         for name in ("kp", "kd", "kf", "cutoff"):
-            arr = check_array(getattr(self, name), f"ControlGains.{name}", ("n",), readonly=True)
+            # gains may be 0 (a loop switched off), never negative; a cut-off is positive
+            kw = {"positive": True} if name == "cutoff" else {"minimum": 0}
+            shape = ("n",) if n is None else (n,)  # kd, kf, cutoff: as many as kp
+            arr = check_array(getattr(self, name), f"ControlGains.{name}", shape, readonly=True,
+                              **kw)
+            if arr.size == 0:
+                raise InvalidInput(f"ControlGains.{name} is empty; one value per joint is needed")
+            n = arr.size
             object.__setattr__(self, name, arr)
-        check_number(self.dt, "ControlGains.dt", positive=True)
+        lock = self.locked_joint
+        if lock is not None:
+            check_int(lock, "ControlGains.locked_joint", 0, n - 1)
+        check_number(self.locked_angle, "ControlGains.locked_angle [rad]")
+        check_number(self.lock_kp, "ControlGains.lock_kp [1/s²]", minimum=0)
+        check_number(self.lock_kd, "ControlGains.lock_kd [1/s]", minimum=0)
+        # MIN_DT..MAX_DT: 10 kHz to 50 Hz (the samples, and so time and memory, go as 1/dt)
+        check_number(self.dt, "ControlGains.dt [s]", minimum=MIN_DT, maximum=MAX_DT)
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -182,6 +225,9 @@ class BoardSettings:
     ink_threshold: float = 0.05
     half_extent: tuple[float, float] = (0.20, 0.15)
 
+    def __post_init__(self):
+        check_board(self)
+
     def to_dict(self) -> dict:
         """JSON-safe dict of the fields (vectors as lists of floats)."""
         return {
@@ -202,7 +248,62 @@ class BoardSettings:
         return _from_dict(cls, d, tuples=("origin", "normal", "axis_x", "half_extent"))
 
 
+def check_board(board: BoardSettings) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Check a board's fields (else :class:`InvalidInput` naming the field and the range);
+    return its origin, normal and axis_x as float arrays (3,), unchanged."""
+    cls = type(board).__name__
+    origin, normal, axis_x = (check_array(getattr(board, name), f"{cls}.{name}", (3,), copy=True)
+                              for name in ("origin", "normal", "axis_x"))
+    for name, vec in (("normal", normal), ("axis_x", axis_x)):
+        if not np.all(np.abs(vec) <= 1e150):  # its length must be a finite float
+            raise InvalidInput(f"{cls}.{name} {vec.tolist()} is too long: a direction of "
+                               "entries up to 1e150 is expected")
+    n_norm = np.linalg.norm(normal)
+    if not n_norm >= 1e-9:
+        raise InvalidInput(f"{cls}.normal must be non-zero, got {normal.tolist()}")
+    unit = normal / n_norm
+    if not np.linalg.norm(axis_x - unit * float(axis_x @ unit)) >= 1e-9:
+        raise InvalidInput(f"{cls}.axis_x {axis_x.tolist()} is parallel to the normal "
+                           f"{unit.tolist()}")
+    _check_numbers(board, {
+        "stiffness": {"positive": True},  # k > 0: a board that does not push is no board
+        "damping": {"minimum": 0},
+        "friction": {"minimum": 0},
+        "friction_smoothing": {"positive": True},  # ε > 0: the law divides by sqrt(v² + ε²)
+        "ink_threshold": {"minimum": 0},
+    })
+    check_array(board.half_extent, f"{cls}.half_extent [m]", (2,), positive=True)
+    return origin, normal, axis_x
+
+
 # ----------------------------------------------------------------------------- operator
+
+#: OperatorStyle's checks: field -> check_number keywords. Lengths [m], speeds [m/s],
+#: accelerations [m/s²], times [s]. The speeds and accelerations have floors 10 to 30 times
+#: below the defaults: the plan's duration goes as their inverse (``speed=0`` once planned at
+#: 0.1 mm/s and hung the collection); what is slower still but allowed is bounded by the
+#: plan's length (:data:`~efb_pin._checks.MAX_PLAN_SAMPLES`). The durations are bounded for the
+#: same reason (each is so many samples), the lengths by the arm's reach (about 0.6 m).
+STYLE_RANGES: dict[str, dict] = {
+    "height": {"positive": True, "maximum": 1.0},
+    "speed": {"minimum": 1e-3, "maximum": 1.0},
+    "accel": {"minimum": 0.01, "maximum": 1000.0},
+    "lateral_accel": {"minimum": 1e-3, "maximum": 1000.0},
+    "travel_speed": {"minimum": 5e-3, "maximum": 2.0},
+    "lift": {"minimum": 0, "maximum": 0.1},
+    "press_depth": {"minimum": 0, "maximum": 0.05},
+    "press_time": {"positive": True, "maximum": 10.0},
+    "dwell": {"minimum": 0, "maximum": 10.0},
+    "stiffness": {"positive": True},
+    "damping": {"minimum": 0},
+    "rot_stiffness": {"minimum": 0},
+    "rot_damping": {"minimum": 0},
+    "lookahead": {"minimum": 0, "maximum": 10.0},
+    "visual_gain": {"minimum": 0},
+    "visual_lag": {"minimum": 0},
+    "tremor": {"minimum": 0},
+    "settle": {"minimum": 0, "maximum": 60.0},
+}
 
 
 @dataclass(frozen=True)
@@ -232,6 +333,9 @@ class OperatorStyle:
         visual_lag: Time constant of that visual correction [s] (a person's reaction).
         tremor: Tremor force amplitude [N] (8–12 Hz).
         settle: Still time before the first stroke [s].
+
+    Each field is checked against its range (:data:`STYLE_RANGES`): a finite number, no
+    negative length, time or stiffness, no speed or acceleration too small to finish.
     """
 
     height: float = 0.06
@@ -253,6 +357,10 @@ class OperatorStyle:
     visual_lag: float = 0.03
     tremor: float = 0.03
     settle: float = 0.3
+
+    def __post_init__(self):
+        _check_numbers(self, STYLE_RANGES)
+        check_array(self.center, "OperatorStyle.center [m]", (2,))
 
     def to_dict(self) -> dict:
         """JSON-safe dict of the fields (``center`` as a list)."""
@@ -284,6 +392,10 @@ class Recipe:
         batch_size: sequences per optimisation step.
         epochs: passes over the training sequences.
         filter_mode: ``"zero_phase"`` (forward then backward, no lag) or ``"causal"``.
+
+    The counts are bounded (stride <= 100, horizon and refresh <= 10,000, batch_size <=
+    100,000, epochs <= 100,000) and dt lies in 1e-4..0.02 s; each bound's reason is in
+    :mod:`efb_pin._checks`.
     """
 
     dt: float = 0.002
@@ -302,11 +414,16 @@ class Recipe:
             v = getattr(self, name)
             if name == "noise_var":
                 v = check_number(v, f"Recipe.{name}", minimum=0)
+            elif name == "dt":  # the control period's range (see ControlGains.dt)
+                v = check_number(v, f"Recipe.{name}", minimum=MIN_DT, maximum=MAX_DT)
             else:
                 v = check_number(v, f"Recipe.{name}", positive=True)
             object.__setattr__(self, name, v)
-        for name in ("stride", "horizon", "refresh", "batch_size", "epochs"):
-            object.__setattr__(self, name, check_int(getattr(self, name), f"Recipe.{name}", 1))
+        # each bound is justified where it is defined (efb_pin._checks)
+        for name, top in (("stride", MAX_STRIDE), ("horizon", MAX_TIMING_STEPS),
+                          ("refresh", MAX_TIMING_STEPS), ("batch_size", MAX_BATCH_SIZE),
+                          ("epochs", MAX_EPOCHS)):
+            object.__setattr__(self, name, check_int(getattr(self, name), f"Recipe.{name}", 1, top))
         check_choice("Recipe.filter_mode", self.filter_mode, FILTER_MODES)
         nyquist = math.pi / self.dt
         if self.cutoff >= nyquist:
@@ -384,6 +501,8 @@ class RunSettings:
     torque_scale: float = 1.0
 
     def __post_init__(self):
+        if not isinstance(self.feedback, bool):  # "no" would be true
+            raise InvalidInput(f"feedback={self.feedback!r} must be True or False")
         check_choice("feedback_mode", self.feedback_mode, READINGS)
         for name, kw in (("push_force", {"minimum": 0}), ("push_duration", {"minimum": 0}),
                          ("push_angle", {}), ("board_offset", {}),

@@ -44,7 +44,7 @@ from typing import Any
 
 import numpy as np
 
-from ._checks import check_array, short_repr
+from ._checks import check_array, check_items, check_path, short_repr
 from ._io import atomic_path, check_writable, write_bytes_atomic
 from ._version import __version__
 from .errors import InvalidInput
@@ -234,14 +234,18 @@ def save_demonstrations(
     """
     import h5py
 
+    check_path(path, "path")  # its type; the text itself goes on (a trailing / is refused)
     if isinstance(demos, Demonstration):
         demos = [demos]
-    demos = list(demos)
+    demos = check_items(demos, "demos", Demonstration)
     if not demos:
         raise InvalidInput("demos is empty; save_demonstrations needs at least one Demonstration")
     for i, d in enumerate(demos):
         if not isinstance(d, Demonstration):
             raise InvalidInput(f"demos[{i}] is a {type(d).__name__}, expected a Demonstration")
+    if attrs is not None and not isinstance(attrs, dict):
+        raise InvalidInput(f"attrs must be a dict or None, got {short_repr(attrs)} "
+                           f"({type(attrs).__name__})")
     attrs = dict(attrs or {})
     clash = sorted(set(attrs) & set(_RESERVED_ATTRS))
     if clash:
@@ -362,7 +366,7 @@ def load_demonstrations(path: str | os.PathLike) -> list[Demonstration]:
     for a missing file, a file that is not HDF5, a corrupted file, a wrong ``format``
     or ``schema_version``, or content that fails :class:`Demonstration`'s checks.
     """
-    p = Path(path)
+    p = check_path(path, "path")
     f = _open(p)
     out: list[Demonstration] = []
     try:
@@ -413,7 +417,7 @@ def load_attrs(path: str | os.PathLike) -> dict:
     Includes ``format``, ``schema_version`` and ``efb_pin_version``; same errors as
     :func:`load_demonstrations`.
     """
-    p = Path(path)
+    p = check_path(path, "path")
     f = _open(p)
     try:
         raw = {k: f.attrs[k] for k in f.attrs}

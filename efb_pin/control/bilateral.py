@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .._checks import check_instance
 from ..dynamics.model import RobotModel
 from ..presets import CRANE_X7_RIG, ControlGains
 from ..state import ArmState
@@ -39,6 +40,8 @@ class BilateralController:
         theta0_leader: np.ndarray | None = None,
         theta0_follower: np.ndarray | None = None,
     ):
+        check_instance(robot, "robot", RobotModel, hint="; e.g. load_crane_x7()")
+        check_instance(gains, "gains", ControlGains, hint="; e.g. CRANE_X7_RIG")
         pose = robot.reference_pose
         self.robot = robot
         self.gains = gains

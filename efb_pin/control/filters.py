@@ -29,7 +29,10 @@ __all__ = ["LowPass", "PseudoDerivative", "offline_lowpass"]
 
 
 def _gains(cutoff, n: int | None) -> np.ndarray:
-    g = np.atleast_1d(np.asarray(cutoff, dtype=float))
+    try:
+        g = np.atleast_1d(np.asarray(cutoff, dtype=float))
+    except (TypeError, ValueError, OverflowError):
+        raise InvalidInput(f"cut-off must be positive numbers [rad/s], got {cutoff!r}") from None
     if n is not None:
         g = np.broadcast_to(g, (n,)).copy() if g.size == 1 else g
         if g.shape != (n,):
@@ -53,8 +56,10 @@ class LowPass:
     """
 
     def __init__(self, cutoff, dt: float, n: int, initial: np.ndarray | None = None):
-        if not (dt > 0):
-            raise InvalidInput(f"dt must be > 0 s, got {dt}")
+        from .._checks import check_int, check_number
+
+        check_number(dt, "dt [s]", positive=True)
+        n = check_int(n, "n (channels)", 1)
         self.g = _gains(cutoff, n)
         self.dt = float(dt)
         self.a = np.exp(-self.g * self.dt)

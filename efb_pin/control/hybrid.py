@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from .._checks import check_array
+from .._checks import check_array, check_instance
 from ..dynamics.model import RobotModel
 from ..errors import InvalidInput
 from ..presets import ControlGains
@@ -47,6 +47,8 @@ class HybridController:
     """
 
     def __init__(self, robot: RobotModel, gains: ControlGains, theta0: np.ndarray):
+        check_instance(robot, "robot", RobotModel, hint="; e.g. load_crane_x7()")
+        check_instance(gains, "gains", ControlGains, hint="; e.g. CRANE_X7_RIG")
         theta0 = np.asarray(theta0)
         theta0 = check_array(theta0, "theta0", (robot.nq,) if theta0.ndim < 2 else ("B", robot.nq))
         if gains.kp.shape != (robot.nv,):

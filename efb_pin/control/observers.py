@@ -17,8 +17,14 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
+from .._checks import check_array, check_instance
 from ..dynamics.model import RobotModel
 from .filters import LowPass
+
+
+def _inertia(nominal_inertia) -> np.ndarray:
+    """The nominal inertias J_n [kg·m²], (n,), checked (finite, >= 0)."""
+    return check_array(nominal_inertia, "nominal_inertia [kg·m²]", ("n",), minimum=0)
 
 
 class DisturbanceObserver:
@@ -33,8 +39,10 @@ class DisturbanceObserver:
     """
 
     def __init__(self, nominal_inertia, cutoff, dt: float, tau_dis0: np.ndarray):
-        self.Jn = np.array(nominal_inertia, dtype=float)
+        self.Jn = np.array(_inertia(nominal_inertia), dtype=float)
         n = self.Jn.size
+        t = np.asarray(tau_dis0) if isinstance(tau_dis0, np.ndarray) else tau_dis0
+        check_array(t, "tau_dis0 [N·m]", ("B", n) if np.ndim(t) == 2 else (n,))
         self.filter = LowPass(cutoff, dt, n)
         self.Jg = self.Jn * self.filter.g
         self.reset(tau_dis0)
@@ -82,6 +90,8 @@ class ReactionForceObserver:
     """
 
     def __init__(self, robot: RobotModel, nominal_inertia, cutoff, dt: float, friction: bool = True):
+        check_instance(robot, "robot", RobotModel, hint="; e.g. load_crane_x7()")
+        _inertia(nominal_inertia)
         self.robot = robot
         self.model = robot.model
         self.data = robot.model.createData()

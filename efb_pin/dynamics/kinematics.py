@@ -5,16 +5,24 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from .._checks import check_array
-from ..errors import UnreachableBoard
+from .._checks import check_array, check_instance, check_int, check_number, short_repr
+from ..errors import InvalidInput, UnreachableBoard
 from .model import RobotModel
 
 #: Pen pointing straight down: the hand rotated 180° about the world y axis.
 PEN_DOWN = np.array([[-1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, -1.0]])
 
 
+MAX_IK_ITERS = 100_000
+"""Iterations of :func:`solve_ik` (default 200; each is a few tens of µs): a few seconds."""
+
+
+def _check_robot(robot) -> RobotModel:
+    return check_instance(robot, "robot", RobotModel, hint="; e.g. load_crane_x7()")
+
+
 def _check_q(robot: RobotModel, q) -> np.ndarray:
-    return check_array(q, "joint angles", (robot.nq,))
+    return check_array(q, "joint angles", (_check_robot(robot).nq,))
 
 
 def pen_pose(robot: RobotModel, q, data: pin.Data | None = None) -> pin.SE3:
@@ -32,7 +40,7 @@ def pen_position(robot: RobotModel, q, data: pin.Data | None = None) -> np.ndarr
 
 def pen_positions(robot: RobotModel, qs: np.ndarray) -> np.ndarray:
     """Pen-tip positions [m], (T, 3), for a joint trajectory qs [rad], (T, nq)."""
-    qs = check_array(qs, "joint trajectory", ("T", robot.nq), finite=False)
+    qs = check_array(qs, "joint trajectory", ("T", _check_robot(robot).nq), finite=False)
     data = robot.model.createData()
     out = np.empty((len(qs), 3))
     fid = robot.pen_frame_id
@@ -66,8 +74,23 @@ def solve_ik(
     """Joint angles [rad] that put the pen frame at ``position`` [m] with ``rotation``.
 
     Damped least squares on the frame error; joints in ``locked`` keep their value from q0.
-    Raises :class:`UnreachableBoard` if the pose is not reached within joint limits.
+    Raises :class:`UnreachableBoard` if the pose is not reached within joint limits, and
+    :class:`~efb_pin.errors.InvalidInput` for an argument of the wrong type or value.
     """
+    _check_robot(robot)
+    position = check_array(position, "position [m]", (3,))
+    if not np.all(np.abs(position) <= 1e3):  # an arm's reach is a metre, not a kilometre
+        raise UnreachableBoard(f"pen position {position.tolist()} m is far beyond any arm's reach")
+    rotation = check_array(rotation, "rotation", (3, 3))
+    if not np.allclose(rotation.T @ rotation, np.eye(3), atol=1e-6) or np.linalg.det(rotation) < 0:
+        raise InvalidInput(f"rotation must be a rotation matrix (orthonormal, det +1), got "
+                           f"{short_repr(rotation.tolist())}")
+    if isinstance(locked, (str, bytes)) or not hasattr(locked, "__iter__"):
+        raise InvalidInput(f"locked must be a tuple of joint indices, got {short_repr(locked)}")
+    locked = tuple(check_int(j, "locked joint", 0, robot.nv - 1) for j in locked)
+    iters = check_int(iters, "iters", 1, MAX_IK_ITERS)
+    tol = check_number(tol, "tol", positive=True)
+    damping = check_number(damping, "damping", minimum=0)
     model = robot.model
     data = model.createData()
     q = robot.reference_pose.copy() if q0 is None else _check_q(robot, q0).copy()

@@ -305,7 +305,11 @@ def load_robot(
     Only revolute/prismatic joints with nq == nv are supported (no free flyer, no continuous
     joints), which is what the plant's integrator assumes.
     """
-    path = Path(urdf_path)
+    from .._checks import check_path
+
+    path = check_path(urdf_path, "urdf_path")
+    if not isinstance(pen_frame, str) or not pen_frame:
+        raise InvalidInput(f"pen_frame={pen_frame!r} must be the name (str) of a frame of the URDF")
     model = _build_pin_model(path)
     if model.nq != model.nv:
         raise ModelLoadError(f"{path}: nq={model.nq} != nv={model.nv}; only revolute/prismatic arms")

@@ -7,9 +7,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .._checks import check_array, check_number
 from ..errors import InvalidInput
-from ..presets import BoardSettings
+from ..presets import BoardSettings, check_board
 
 
 @dataclass(frozen=True)
@@ -33,22 +32,15 @@ class Whiteboard(BoardSettings):
     frame: np.ndarray = field(init=False)
 
     def __post_init__(self):
-        origin, normal, axis_x = (
-            check_array(getattr(self, name), f"Whiteboard.{name}", (3,), copy=True)
-            for name in ("origin", "normal", "axis_x")
-        )
+        # every field checked (the BoardSettings checks, messages naming Whiteboard.<field>)
+        origin, normal, axis_x = check_board(self)
         n_norm = np.linalg.norm(normal)
-        if n_norm < 1e-9:
-            raise InvalidInput(f"Whiteboard.normal must be non-zero, got {normal}")
         normal = normal / n_norm
         axis_x = axis_x - normal * float(axis_x @ normal)
         if np.linalg.norm(axis_x) < 1e-9:
             raise InvalidInput(f"Whiteboard.axis_x {self.axis_x} is parallel to the normal {normal}")
         axis_x = axis_x / np.linalg.norm(axis_x)
         axis_y = np.cross(normal, axis_x)
-        for name in ("stiffness", "damping", "friction", "friction_smoothing", "ink_threshold"):
-            positive = name in ("stiffness", "friction_smoothing")
-            check_number(getattr(self, name), f"Whiteboard.{name}", minimum=0, positive=positive)
         frame = np.stack([axis_x, axis_y, normal])
         object.__setattr__(self, "_eps2", self.friction_smoothing**2)
         #: (k, c, μ, ε²): the numbers :func:`contact_law` takes, as floats.

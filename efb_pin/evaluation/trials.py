@@ -136,11 +136,14 @@ def evaluate(
 ) -> Evaluation:
     """Run ``trials`` autonomous trials (seeds seed, seed+1, ...) of ``lower`` replaying the
     upper layer's ``recording``, and compute the metrics."""
+    from .._checks import MAX_TRIALS, check_instance, check_int
     from .._progress import progress_bar
+    from ..hierarchy.trial import check_lower
 
-    if isinstance(trials, bool) or not isinstance(trials, (int, np.integer)) or trials < 1:
-        raise InvalidInput(f"trials must be a positive integer, got {trials!r}")
-    trials = int(trials)
+    check_lower(lower)
+    check_instance(recording, "recording", Demonstration)
+    check_instance(settings, "settings", RunSettings)
+    trials = check_int(trials, "trials", 1, MAX_TRIALS)
     seed = check_seed(seed, "seed", offset=trials - 1)  # trial seeds seed .. seed + trials - 1
     rows = []
     run = first = None

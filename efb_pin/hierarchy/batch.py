@@ -254,10 +254,11 @@ def evaluate_batch(
     from ..evaluation.metrics import summarize
     from ..evaluation.trials import Evaluation, trial_metrics
 
-    if isinstance(trials, bool) or not isinstance(trials, int) or trials < 1:
-        raise InvalidInput(f"trials must be a positive integer, got {trials!r}")
-    if isinstance(batch, bool) or not isinstance(batch, int) or batch < 1:
-        raise InvalidInput(f"batch must be a positive integer, got {batch!r}")
+    from .._checks import MAX_TRIALS, check_int
+
+    # MAX_TRIALS: the lockstep batch holds every trial's records at once (efb_pin._checks)
+    trials = check_int(trials, "trials", 1, MAX_TRIALS)
+    batch = check_int(batch, "batch", 1, MAX_TRIALS)
     rows, first, run = [], None, None
     for start in range(0, trials, batch):
         seeds = list(range(seed + start, seed + min(start + batch, trials)))

@@ -66,6 +66,26 @@ class TrialSetup:
         return q0, int(rng.integers(2**31))
 
 
+def check_lower(lower) -> None:
+    """Refuse, with :class:`InvalidInput`, a ``lower`` that is not a lower layer: a
+    :class:`~efb_pin.learning.lower_layer.LowerLayer` or an object with its run-time
+    interface (``upper_channels``, ``recipe``, ``step``, ``reset``), e.g. a test's stand-in."""
+    from .._checks import short_repr
+
+    missing = [name for name in ("upper_channels", "recipe", "step", "reset")
+               if not hasattr(lower, name)]
+    if missing:
+        raise InvalidInput(
+            f"lower must be a LowerLayer (from load_lower_layer or train_lower_layer), got "
+            f"{short_repr(lower)} ({type(lower).__name__}, without {', '.join(missing)})"
+        )
+    from ..presets import Recipe
+
+    if lower.recipe is not None and not isinstance(lower.recipe, Recipe):
+        raise InvalidInput(
+            f"lower.recipe must be a Recipe or None, got {type(lower.recipe).__name__}")
+
+
 def trial_setup(
     lower,
     recording: Demonstration,
@@ -77,12 +97,19 @@ def trial_setup(
 ) -> TrialSetup:
     """The :class:`TrialSetup` of ``lower`` replaying ``recording`` under ``settings``;
     robot, board, gains and substeps default to those the recording was made with."""
+    from .._checks import MAX_SUBSTEPS, check_instance, check_int
     from .runtime import _faulty_plant, _push, _recorded_gains
 
+    check_lower(lower)
     if not isinstance(recording, Demonstration):
         raise InvalidInput(f"recording must be a Demonstration, got {type(recording).__name__}")
     if not isinstance(settings, RunSettings):
         raise InvalidInput(f"settings must be a RunSettings, got {type(settings).__name__}")
+    check_instance(robot, "robot", RobotModel, none=True)
+    check_instance(board, "board", Whiteboard, none=True)
+    check_instance(gains, "gains", ControlGains, none=True)
+    if substeps is not None:
+        check_int(substeps, "substeps", 1, MAX_SUBSTEPS)
     robot = robot or load_crane_x7()
     if board is None:
         b = recording.meta.get("board")

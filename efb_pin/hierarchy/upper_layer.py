@@ -49,10 +49,15 @@ class UpperTiming:
     refresh: int = 10
 
     def __post_init__(self) -> None:
+        from .._checks import MAX_TIMING_STEPS, short_repr
+
         for name in ("horizon", "refresh"):
             v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
-                raise InvalidInput(f"UpperTiming.{name}={v!r} must be an int >= 1 (network steps)")
+            # at most MAX_TIMING_STEPS: 200 s, ten times the longest recording
+            if (isinstance(v, bool) or not isinstance(v, (int, np.integer))
+                    or not 1 <= v <= MAX_TIMING_STEPS):
+                raise InvalidInput(f"UpperTiming.{name}={short_repr(v)} must be an int from 1 to "
+                                   f"{MAX_TIMING_STEPS} (network steps)")
             object.__setattr__(self, name, int(v))
 
     @property

@@ -37,7 +37,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from .._checks import check_array
+from .._checks import check_array, check_items
 from ..control.filters import offline_lowpass
 from ..recording import Demonstration
 from ..errors import InvalidInput, check_choice
@@ -84,12 +84,10 @@ def upper_dim(upper: str) -> int:
 
 
 def _check_demos(demos: Sequence[Demonstration], what: str, recipe: Recipe) -> list[Demonstration]:
-    demos = list(demos)
+    demos = check_items(demos, what, Demonstration)
     if not demos:
         raise InvalidInput(f"{what} is empty; at least one Demonstration is needed")
     for i, d in enumerate(demos):
-        if not isinstance(d, Demonstration):
-            raise InvalidInput(f"{what}[{i}] is a {type(d).__name__}, expected a Demonstration")
         if not math.isclose(d.dt, recipe.dt, rel_tol=1e-9):
             raise InvalidInput(f"{what}[{i}].dt={d.dt} s does not match Recipe.dt={recipe.dt} s")
         if len(d) < 2 * recipe.stride:
@@ -233,7 +231,7 @@ class Normalizer:
 def fit_normalizer(train_demos: Sequence[Demonstration]) -> Normalizer:
     """Per-channel mean and std (population, ddof=0) over every 2 ms sample of the raw
     follower / leader states of ``train_demos``; a std below :data:`STD_FLOOR` becomes 1."""
-    demos = list(train_demos)
+    demos = check_items(train_demos, "train_demos", Demonstration)
     if not demos:
         raise InvalidInput("fit_normalizer needs at least one training Demonstration")
     f = np.concatenate([arm_state(d.follower) for d in demos], axis=0)
@@ -368,9 +366,11 @@ def split_demonstrations(
     Further demos are left out. Raises :class:`InvalidInput` if fewer than
     ``n_train + n_val`` are given.
     """
-    demos = list(demos)
-    if n_train < 1 or n_val < 1:
-        raise InvalidInput(f"n_train={n_train} and n_val={n_val} must both be >= 1")
+    from .._checks import check_int
+
+    demos = check_items(demos, "demos", Demonstration)
+    n_train = check_int(n_train, "n_train", 1)
+    n_val = check_int(n_val, "n_val", 1)
     if len(demos) < n_train + n_val:
         raise InvalidInput(
             f"got {len(demos)} demonstrations; n_train={n_train} + n_val={n_val} = {n_train + n_val} are needed"

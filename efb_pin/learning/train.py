@@ -34,7 +34,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from .._checks import check_seed
+from .._checks import MAX_THREADS, check_instance, check_items, check_path, check_seed
 from .._io import PARTIAL_SUFFIX, StagedDir, atomic_path, check_output_dir, write_text_atomic
 from .._progress import progress_bar
 from .._stop import check_stop
@@ -215,9 +215,10 @@ def train_lower_layer(
     sidecar records a precision other than float32.
     """
     if threads is not None and (
-        isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) or threads < 1
+        isinstance(threads, bool) or not isinstance(threads, (int, np.integer))
+        or not 1 <= threads <= MAX_THREADS  # more than any machine's cores
     ):
-        raise InvalidInput(f"threads={threads!r} must be an int >= 1 or None")
+        raise InvalidInput(f"threads={threads!r} must be an int from 1 to {MAX_THREADS} or None")
     prev_threads = torch.get_num_threads()
     if threads is not None:
         torch.set_num_threads(int(threads))
@@ -233,13 +234,14 @@ def train_lower_layer(
 def _train(train_demos, val_demos, model, upper, recipe, seed, out_dir, progress, overwrite,
            precision="float32"):
     """The training itself; see :func:`train_lower_layer`."""
+    train_demos = check_items(train_demos, "train_demos", Demonstration)
+    val_demos = check_items(val_demos, "val_demos", Demonstration)
     check_choice("model", model, MODEL_KINDS)
     autocast = _autocast(precision)
     check_choice("upper", upper, UPPER_CONTENTS)
-    if not isinstance(recipe, Recipe):
-        raise InvalidInput(f"recipe must be a Recipe, got {type(recipe).__name__}")
+    check_instance(recipe, "recipe", Recipe)
     seed = check_seed(seed, minimum=-(2**63))  # torch's range
-    out = Path(out_dir) if out_dir is not None else None
+    out = check_path(out_dir, "out_dir") if out_dir is not None else None
     if out is not None:  # before any work: a bad folder is found now, not after the training
         check_output_dir(out, overwrite, RUN_FILES, "run folder")
 

@@ -16,6 +16,7 @@ import math
 import numpy as np
 import pinocchio as pin
 
+from .._checks import check_instance
 from ..dynamics.kinematics import PEN_DOWN
 from ..dynamics.model import RobotModel
 from ..dynamics.whiteboard import Whiteboard
@@ -45,6 +46,11 @@ class SimulatedOperator:
         style: OperatorStyle = OperatorStyle(),
         variation: Variation = Variation(),
     ):
+        check_instance(robot, "robot", RobotModel, hint="; e.g. load_crane_x7()")
+        check_instance(board, "board", Whiteboard)
+        check_instance(plan, "plan", WritingPlan, hint="; e.g. plan_writing('A')")
+        check_instance(style, "style", OperatorStyle)
+        check_instance(variation, "variation", Variation)
         self.robot = robot
         self.model = robot.model
         self.data = robot.model.createData()

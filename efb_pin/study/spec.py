@@ -36,6 +36,12 @@ TOML layout (every key optional except the parts' names; defaults are the paper'
     reading = "previous"
     gain = 1.0
     timing = "train"        # "train" (the network's own), or a name of TIMINGS
+
+Every count is bounded where it is read, each bound justified by what it would cost
+(:mod:`efb_pin._checks`): n_demos 2 to 100 (the recordings are the same collection's indices
+100, 101, ...), recordings 1 to 100, trials 1 to 1000, epochs 1 to 100,000, train_threads 1
+to 1024; the collection seed must leave the last recording's simulation seed within 2**63 - 1;
+and the whole study at most 10,000 trainings and 1,000,000 trials.
 """
 
 from __future__ import annotations
@@ -45,7 +51,17 @@ from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 from ..operator.characters import SUPPORTED_CHARACTERS
-from .._checks import check_number
+from .._checks import (
+    MAX_EPOCHS,
+    MAX_RECORDINGS,
+    MAX_SEED,
+    MAX_STUDY_TRAININGS,
+    MAX_STUDY_TRIALS,
+    MAX_THREADS,
+    MAX_TRIALS,
+    check_number,
+    short_repr,
+)
 from ..errors import InvalidInput, check_choice
 from ..hierarchy.error_feedback import READINGS
 from ..hierarchy.upper_layer import TIMINGS
@@ -57,9 +73,18 @@ __all__ = ["PRESETS", "Part", "RunVariant", "StudySpec", "load_spec"]
 PRECISIONS = ("float32",)
 
 
-def _int(name: str, v, lo: int = 0) -> int:
-    if isinstance(v, bool) or not isinstance(v, int) or v < lo:
-        raise InvalidInput(f"{name}={v!r} must be an integer >= {lo}")
+#: The most demonstrations of a character a study collects to teach it: the upper-layer
+#: recordings are the same collection's indices 100, 101, ... (``study.cache.UPPER_INDEX``),
+#: so more would teach the network the very recordings it is then evaluated on.
+MAX_STUDY_DEMOS = 100
+
+
+def _int(name: str, v, lo: int = 0, hi: int | None = None) -> int:
+    """``v`` as an int >= ``lo`` (and <= ``hi``), else :class:`InvalidInput` naming it and
+    the range (each ``hi`` is justified where it is defined, in :mod:`efb_pin._checks`)."""
+    if isinstance(v, bool) or not isinstance(v, int) or v < lo or (hi is not None and v > hi):
+        need = f">= {lo}" if hi is None else f"from {lo} to {hi}"
+        raise InvalidInput(f"{name}={short_repr(v)} must be an integer {need}")
     return v
 
 
@@ -68,8 +93,8 @@ def _list(name: str, v, choices=None, kind=str) -> tuple:
         raise InvalidInput(f"{name}={v!r} must be a non-empty list")
     out = []
     for x in v:
-        if kind is int:
-            out.append(_int(f"{name}[...]", x))
+        if kind is int:  # the training seeds: torch takes up to 2**64 - 1
+            out.append(_int(f"{name}[...]", x, 0, MAX_SEED))
         else:
             if not isinstance(x, str):
                 raise InvalidInput(f"{name} holds {x!r}; expected strings")
@@ -201,9 +226,9 @@ class Part:
             raise InvalidInput(f"part {self.name!r} lists a run variant twice")
         object.__setattr__(self, "runs", runs)
         if self.recordings is not None:
-            _int(f"part {self.name!r} recordings", self.recordings, 1)
+            _int(f"part {self.name!r} recordings", self.recordings, 1, MAX_RECORDINGS)
         if self.trials is not None:
-            _int(f"part {self.name!r} trials", self.trials, 1)
+            _int(f"part {self.name!r} trials", self.trials, 1, MAX_TRIALS)
         if self.train_sets is not None:
             if not isinstance(self.train_sets, (list, tuple)) or not self.train_sets:
                 raise InvalidInput(f"part {self.name!r}: train_sets={self.train_sets!r} must be a "
@@ -251,17 +276,18 @@ class StudySpec:
         if not isinstance(self.name, str) or not self.name:
             raise InvalidInput(f"study name={self.name!r} must be a non-empty string")
         check_choice("train_char", self.train_char, sorted(SUPPORTED_CHARACTERS))
-        _int("n_demos", self.n_demos, 2)
+        _int("n_demos", self.n_demos, 2, MAX_STUDY_DEMOS)  # beyond: the recordings (see above)
         _int("n_val", self.n_val, 1)
         if self.n_val >= self.n_demos:
             raise InvalidInput(
                 f"n_val={self.n_val} must be smaller than n_demos={self.n_demos} (the rest train)"
             )
         _int("collection_seed", self.collection_seed)
-        _int("recordings", self.recordings, 1)
-        _int("trials", self.trials, 1)
-        _int("epochs", self.epochs, 1)
-        _int("train_threads", self.train_threads, 1)
+        # the bounds of efb_pin._checks, each justified there (time, memory)
+        _int("recordings", self.recordings, 1, MAX_RECORDINGS)
+        _int("trials", self.trials, 1, MAX_TRIALS)
+        _int("epochs", self.epochs, 1, MAX_EPOCHS)
+        _int("train_threads", self.train_threads, 1, MAX_THREADS)
         check_choice("precision", self.precision, PRECISIONS)
         parts = tuple(self.parts)
         if not parts or not all(isinstance(p, Part) for p in parts):
@@ -270,6 +296,37 @@ class StudySpec:
         if len(set(names)) != len(names):
             raise InvalidInput(f"part names {names} must be distinct")
         object.__setattr__(self, "parts", parts)
+        self._check_size()
+
+    def _check_size(self) -> None:
+        """The collection seed against the last recording index, and the whole study's
+        trainings and trials against :data:`~efb_pin._checks.MAX_STUDY_TRAININGS` and
+        :data:`~efb_pin._checks.MAX_STUDY_TRIALS` (counted per part, shared tasks twice:
+        an upper bound of what :func:`~efb_pin.study.runner.expand` makes)."""
+        from ..collect import check_collection_seed
+        from .cache import UPPER_INDEX
+
+        last = UPPER_INDEX + max(self.part_recordings(p) for p in self.parts) - 1
+        check_collection_seed(self.collection_seed, last, "collection_seed")
+        trainings = trials = 0
+        for p in self.parts:
+            n = (len(p.networks) * len(p.contents) * len(p.train_timings)
+                 * len(p.teaching_sets(self.train_char)) * len(p.seeds))
+            trainings += n
+            trials += (n * len(p.characters) * self.part_recordings(p) * len(p.runs)
+                       * self.part_trials(p))
+        if trainings > MAX_STUDY_TRAININGS:
+            raise InvalidInput(
+                f"study {self.name!r} asks for {trainings} trainings (networks x contents x "
+                f"timings x teaching sets x seeds, summed over its parts); at most "
+                f"{MAX_STUDY_TRAININGS} are accepted (a month of one core at 1000 epochs)"
+            )
+        if trials > MAX_STUDY_TRIALS:
+            raise InvalidInput(
+                f"study {self.name!r} asks for {trials} autonomous trials (trainings x characters "
+                f"x recordings x runs x trials, summed over its parts); at most "
+                f"{MAX_STUDY_TRIALS} are accepted (12 days of one core)"
+            )
 
     def part_recordings(self, part: Part) -> int:
         return part.recordings if part.recordings is not None else self.recordings
