@@ -94,6 +94,9 @@ def _cmd_run(a) -> int:
     if a.timing:
         t = get_timing(a.timing)
         timing = {"horizon": t.horizon, "refresh": t.refresh}
+    if a.kp is not None and a.feedback_gain != 1.0:
+        raise EfbPinError(f"--kp {a.kp} and --feedback-gain {a.feedback_gain} both set the "
+                          "proportional gain; give one of them")
     gain = a.feedback_gain if a.kp is None else a.kp
     settings = RunSettings(feedback=not a.no_feedback, feedback_mode=a.feedback_mode,
                            feedback_gain=gain, feedback_law=a.feedback_law,
@@ -122,7 +125,13 @@ def _cmd_study(a) -> int:
     from .study.runner import dry_run, expand, run
     from .study.spec import load_spec
 
-    spec = load_spec(a.preset if a.spec is None else None, a.spec)
+    if a.spec is not None and a.preset is not None:
+        raise EfbPinError(f"--spec {a.spec} and --preset {a.preset} both name the study; give one")
+    if a.ray_address is not None and a.executor != "ray":
+        raise EfbPinError(f"--ray-address {a.ray_address} is for Ray: add --executor ray")
+    if a.workers is not None:
+        check_int(a.workers, "--workers", 1, MAX_THREADS)  # the dry run's plan uses it too
+    spec = load_spec((a.preset or "paper") if a.spec is None else None, a.spec)
     if a.store:
         import os
 
@@ -180,7 +189,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--trials", type=int, default=5)
     r.add_argument("--no-feedback", action="store_true")
     r.add_argument("--feedback-mode", default="previous", choices=list(READINGS))
-    r.add_argument("--feedback-gain", type=float, default=1.0, help="gain g (the paper: 1)")
+    r.add_argument("--feedback-gain", type=float, default=1.0,
+                   help="gain g (the paper: 1); the same as --kp: give one of the two")
     r.add_argument("--feedback-law", default="p", choices=["p", "pi", "pid"],
                    help="law on the error: p (the paper's), pi, pid")
     r.add_argument("--kp", type=float, default=None, help="proportional gain (= --feedback-gain)")
@@ -203,7 +213,8 @@ def build_parser() -> argparse.ArgumentParser:
     d.set_defaults(func=run_demo)
 
     st = sub.add_parser("study", help="a whole study (preset or TOML spec): tasks, tables, report")
-    st.add_argument("--preset", default="paper", choices=["paper", "smoke"])
+    st.add_argument("--preset", default=None, choices=["paper", "smoke"],
+                    help="a built-in study (default: paper; not with --spec)")
     st.add_argument("--spec", default=None, help="a TOML study specification (instead of --preset)")
     st.add_argument("--out", default="study", help="output folder (default: study/)")
     st.add_argument("--store", default=None,

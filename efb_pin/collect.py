@@ -84,6 +84,16 @@ def check_collection_seed(seed, last_index: int, name: str = "seed") -> int:
     from ._checks import short_repr
 
     top = max_collection_seed(last_index)
+    if top < 0:  # no seed at all fits: the index is what is too large, say so
+        from ._checks import MAX_SEED
+        from .dynamics import plant
+
+        largest = (getattr(plant, "MAX_SEED", MAX_SEED) - 1) // 2
+        raise InvalidInput(
+            f"demonstration index {last_index} is too large: the simulation of demonstration i "
+            f"is seeded 2 (1000 seed + i) + 1, which must fit 2**63 - 1, so the last index "
+            f"may be at most {largest}"
+        )
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= seed <= top:
         raise InvalidInput(
             f"{name}={short_repr(seed)} is not a valid seed; seeds are integers from 0 to {top} "

@@ -590,3 +590,29 @@ def test_public_functions_raise_the_packages_errors_for_wrong_types(calls, data)
     except EfbPinError:
         return
     assert label in LENIENT, f"{label} accepted {value!r}"
+
+
+# ============================================================== 7. smaller (issue 23, case 7)
+
+
+@pytest.mark.parametrize("args, says", [
+    (["collect", "--char", "1", "--demos", "1", "--first-index", str(10**20), "--out", "x.h5"],
+     "demonstration index 100000000000000000000 is too large"),
+    (["study", "--spec", "a.toml", "--preset", "smoke", "--dry-run"],
+     "--spec a.toml and --preset smoke both name the study"),
+    (["study", "--preset", "smoke", "--ray-address", "ray://x:1", "--dry-run"],
+     "--ray-address ray://x:1 is for Ray: add --executor ray"),
+    (["study", "--preset", "smoke", "--workers", "0", "--dry-run"], "--workers=0 must be"),
+    (["study", "--preset", "smoke", "--workers", "-1", "--dry-run"], "--workers=-1 must be"),
+    (["run", "--checkpoint", "ck", "--char", "1", "--kp", "3", "--feedback-gain", "0.5",
+      "--out", "r"], "--kp 3.0 and --feedback-gain 0.5 both set the proportional gain"),
+])
+def test_7_ambiguous_or_out_of_range_options_are_refused_first(tmp_path, monkeypatch, capsys,
+                                                                args, says):
+    from efb_pin.cli import main
+
+    monkeypatch.chdir(tmp_path)
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert says in err and "Traceback" not in err
+    assert list(tmp_path.iterdir()) == []  # nothing written, nothing collected
