@@ -62,9 +62,11 @@ def test_a_training_stops_between_minibatches():
 @pytest.mark.integration
 def test_sigterm_stops_a_huge_collect_within_2_s(tmp_path):
     """Issue 23's case: a SIGTERM used to be swallowed ("Exception ignored ...") and the
-    collection went on writing; now it stops at the next 256-tick check."""
+    collection went on writing; now it stops at the next 256-tick check. (The issue asked
+    for 10**9 demonstrations, which is now refused up front: 1000, the largest allowed, is
+    about 20 minutes of work.)"""
     proc = subprocess.Popen([sys.executable, "-m", "efb_pin.cli", "collect", "--char", "A",
-                             "--demos", "1000000000", "--out", "h.h5"], cwd=tmp_path,
+                             "--demos", "1000", "--out", "h.h5"], cwd=tmp_path,
                             env=dict(os.environ, MPLBACKEND="Agg"), stdout=subprocess.DEVNULL,
                             stderr=subprocess.PIPE, text=True, start_new_session=True)
     partial = tmp_path / "h.h5.partial"
