@@ -616,3 +616,15 @@ def test_7_ambiguous_or_out_of_range_options_are_refused_first(tmp_path, monkeyp
     err = capsys.readouterr().err
     assert says in err and "Traceback" not in err
     assert list(tmp_path.iterdir()) == []  # nothing written, nothing collected
+
+
+def test_7_a_ray_cluster_that_cannot_be_reached_is_one_line(tmp_path, monkeypatch, capsys):
+    pytest.importorskip("ray")
+    from efb_pin.cli import main
+
+    monkeypatch.setenv("EFB_PIN_CACHE", str(tmp_path / "store"))
+    code = main(["study", "--preset", "smoke", "--executor", "ray", "--ray-address",
+                 "ray://127.0.0.1:1", "--out", str(tmp_path / "out"), "--quiet"])
+    err = capsys.readouterr().err
+    assert code == 2 and "Traceback" not in err
+    assert "cannot connect to the Ray cluster at 'ray://127.0.0.1:1'" in err

@@ -442,7 +442,14 @@ def _run_ray(plan: Plan, store: str, workers: int, address: str | None, progress
     if started_here:
         env = {"env_vars": {"EFB_PIN_CACHE": store}}
         if address:
-            ray.init(address=address, runtime_env=env, log_to_driver=False)
+            try:
+                ray.init(address=address, runtime_env=env, log_to_driver=False)
+            except Exception as exc:  # noqa: BLE001 - Ray raises many kinds; one line for all
+                from ..errors import EfbPinError
+
+                first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+                raise EfbPinError(f"cannot connect to the Ray cluster at {address!r}: "
+                                  f"{first[:300]}") from None
         else:
             ray.init(num_cpus=workers, runtime_env=env, include_dashboard=False,
                      log_to_driver=False)
