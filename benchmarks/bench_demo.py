@@ -21,7 +21,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import subprocess
 import sys
 import tempfile
@@ -37,13 +36,10 @@ TARGET_RATIO, TARGET_SLACK_S = 1.2, 30.0
 
 
 def cpu_name() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
+    """The CPU's model name, as every stored result records it (``machine_info``)."""
+    from efb_pin._version import machine_info
+
+    return machine_info()["cpu_model"]
 
 
 def main(argv=None) -> int:

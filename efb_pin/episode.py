@@ -28,7 +28,7 @@ from time import perf_counter
 
 import numpy as np
 
-from ._checks import check_instance, check_int, short_repr
+from ._checks import check_instance, check_int, check_items, short_repr
 from ._stop import check_stop
 from .control.bilateral import BilateralController
 from .control.hybrid import HybridController
@@ -264,8 +264,6 @@ class Episode:
         hand: Hand | None = None,
         recorder: Recorder | None = None,
     ):
-        from ._checks import check_items
-
         self.arms = tuple(check_items(arms, "arms", Arm))
         for what, fn in (("partners", partners), ("hand", hand)):
             if not callable(fn) and not (what == "hand" and fn is None):
