@@ -24,6 +24,7 @@ import threading
 __all__ = ["StopRequested", "check_stop", "stop_on_signals"]
 
 _requested: int | None = None  # the first signal's number while a stop is pending
+_exiting = False  # the program's work is over: a signal now is ignored (see stop_on_signals)
 
 
 class StopRequested(KeyboardInterrupt):
@@ -37,6 +38,8 @@ class StopRequested(KeyboardInterrupt):
 
 def _record(signum, frame) -> None:
     global _requested
+    if _exiting:  # nothing left to stop; raising now would land in an atexit hook
+        return
     if _requested is not None:  # the second signal: stop now
         raise StopRequested(signum)
     _requested = signum
@@ -49,19 +52,28 @@ def check_stop() -> None:
 
 
 @contextlib.contextmanager
-def stop_on_signals(signums=(signal.SIGINT, signal.SIGTERM)):
+def stop_on_signals(signums=(signal.SIGINT, signal.SIGTERM), until_exit: bool = False):
     """Within the block, ``signums`` only request a stop (the first) or stop at once (the
     second); the previous handlers are restored after it. Off the main thread (where Python
-    cannot install handlers) the block runs with the signals left alone."""
-    global _requested
+    cannot install handlers) the block runs with the signals left alone.
+
+    ``until_exit``: the block is the whole program (the ``efb-pin`` command, ``python -m``).
+    The handlers then stay, and ignore signals, until the interpreter has exited: with
+    Python's own handler back, a Ctrl-C that came just after the work raised
+    ``KeyboardInterrupt`` inside torch's atexit finalizers ("Exception ignored in atexit
+    callback ... Traceback", seen in the fault-injection tests)."""
+    global _requested, _exiting
     if threading.current_thread() is not threading.main_thread():
         yield
         return
     previous = {s: signal.signal(s, _record) for s in signums}
-    _requested = None
+    _requested, _exiting = None, False
     try:
         yield
     finally:
-        for s, handler in previous.items():
-            signal.signal(s, handler)
+        if until_exit:
+            _exiting = True
+        else:
+            for s, handler in previous.items():
+                signal.signal(s, handler)
         _requested = None

@@ -259,10 +259,13 @@ def _sigterm(exc: BaseException) -> bool:
     return isinstance(exc, _Terminated) or getattr(exc, "signum", None) == signal.SIGTERM
 
 
-def main(argv: list[str] | None = None) -> int:
+def main(argv: list[str] | None = None, *, program: bool = False) -> int:
+    """The command line; ``program``: this call is the whole process (:func:`program`), so
+    signals stay harmless until it has exited (``stop_on_signals(until_exit=True)``)."""
     args = build_parser().parse_args(argv)
     # collect, train, run and demo stop at their loops' next safe point (efb_pin._stop)
-    guard = _raise_on_sigterm() if args.func is _cmd_study else stop_on_signals()
+    guard = (_raise_on_sigterm() if args.func is _cmd_study
+             else stop_on_signals(until_exit=program))
     try:
         with guard:
             return args.func(args)
@@ -284,5 +287,10 @@ def main(argv: list[str] | None = None) -> int:
         return 1
 
 
+def program() -> int:
+    """The ``efb-pin`` command (and ``python -m efb_pin.cli``): :func:`main` as the process."""
+    return main(program=True)
+
+
 if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(program())

@@ -130,14 +130,17 @@ def run_demo(a) -> int:
     return 0
 
 
-def main(argv: list[str] | None = None) -> int:
+def main(argv: list[str] | None = None, *, program: bool = False) -> int:
+    """``python -m efb_pin.demo``; ``program``: this call is the whole process (signals stay
+    harmless until it has exited, :func:`efb_pin._stop.stop_on_signals`)."""
     p = argparse.ArgumentParser(prog="python -m efb_pin.demo", description=__doc__)
     add_demo_arguments(p)
     args = p.parse_args(argv)
     from ._stop import stop_on_signals
 
     try:
-        with stop_on_signals():  # the first Ctrl-C stops at a safe point, a second at once
+        # the first Ctrl-C stops at a safe point, a second at once
+        with stop_on_signals(until_exit=program):
             return run_demo(args)
     except KeyboardInterrupt:
         print("\ninterrupted; nothing was written to the demo folder", file=sys.stderr)
@@ -148,4 +151,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(main(program=True))

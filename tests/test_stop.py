@@ -83,3 +83,19 @@ def test_sigterm_stops_a_huge_collect_within_2_s(tmp_path):
     assert took < 2.0, f"stopped {took:.2f} s after SIGTERM"
     assert "terminated (SIGTERM)" in err and "Exception ignored" not in err
     assert list(partial.glob("*.h5")), "the finished demonstrations were not kept"
+
+
+def test_a_signal_after_the_work_of_the_program_is_ignored(tmp_path):
+    """``until_exit``: once the command's work is over, a late Ctrl-C must not raise inside
+    Python's shutdown (torch's atexit finalizers printed a KeyboardInterrupt traceback)."""
+    code = ("import os, signal, time\n"
+            "from efb_pin._stop import stop_on_signals\n"
+            "with stop_on_signals(until_exit=True):\n"
+            "    pass\n"
+            "os.kill(os.getpid(), signal.SIGINT)\n"
+            "os.kill(os.getpid(), signal.SIGTERM)\n"
+            "time.sleep(0.05)\n"
+            "print('exited cleanly')\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0 and "exited cleanly" in r.stdout, r.stderr
+    assert "Traceback" not in r.stderr
