@@ -251,22 +251,26 @@ def check_int(value: Any, name: str, minimum: int = 0, maximum: int | None = Non
     return int(value)
 
 
-def check_seed(value: Any, name: str = "seed", offset: int = 0, minimum: int = 0) -> int:
-    """A seed: an int from ``minimum`` (0) to :data:`MAX_SEED` (2**64 - 1), else
+def check_seed(value: Any, name: str = "seed", offset: int = 0, minimum: int = 0,
+               maximum: int = MAX_SEED) -> int:
+    """A seed: an int from ``minimum`` (0) to ``maximum`` (:data:`MAX_SEED`, 2**64 - 1), else
     :class:`InvalidInput`.
 
     ``offset`` is the largest amount the caller adds to it (e.g. trial seeds ``seed + i``),
     so that every derived seed stays in range too. (Training seeds go to torch alone, which
-    also takes negative ones: ``minimum=-2**63`` there.)
+    also takes negative ones: ``minimum=-2**63`` there; a plant's seed is stored as int64 with
+    its recording: ``maximum=2**63 - 1`` there.)
     """
-    top = MAX_SEED - int(offset)
+    top = int(maximum) - int(offset)
     if (
         isinstance(value, bool)
         or not isinstance(value, (int, np.integer))
         or not minimum <= value <= top
     ):
         low = "-2**63" if minimum == -(2**63) else str(minimum)
-        limit = "2**64 - 1" if not offset else f"2**64 - 1 - {int(offset)} = {top}"
+        names = {2**64 - 1: "2**64 - 1", 2**63 - 1: "2**63 - 1"}
+        high = names.get(int(maximum), str(int(maximum)))
+        limit = high if not offset else f"{high} - {int(offset)} = {top}"
         raise InvalidInput(
             f"{name}={short_repr(value)} is not a valid seed; seeds are integers from {low} to {limit}"
         )

@@ -300,7 +300,7 @@ def check_output_dir(
     return p
 
 
-def _lock_dir(path: Path):
+def lock_dir(path: Path):
     """An exclusive non-blocking ``flock`` on folder ``path``; the open fd, or None if held."""
     import fcntl
 
@@ -357,7 +357,7 @@ def clear_partial(staged: Path, names: Iterable[str], what: str) -> None:
         return
     if not staged.is_dir():
         raise InvalidInput(f"{staged} (where {what} is built) exists and is not a folder; remove it")
-    fd = _lock_dir(staged)
+    fd = lock_dir(staged)
     if fd is None:
         raise OutputBusy(f"another process is writing {what} in {staged}; wait for it or stop it")
     try:
@@ -396,7 +396,7 @@ class StagedDir:
             raise OutputBusy(f"another process started writing {what} in {self.path}") from None
         except OSError as exc:
             raise InvalidInput(f"cannot create {self.path}: {exc.strerror or exc}") from None
-        self._fd = _lock_dir(self.path)
+        self._fd = lock_dir(self.path)
         if self._fd is None:
             raise OutputBusy(f"another process is writing {what} in {self.path}")
 

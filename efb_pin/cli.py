@@ -75,12 +75,12 @@ def _cmd_run(a) -> int:
     from .evaluation.trials import check_evaluation_dir, diverged_text, evaluate, save_evaluation
     from .hierarchy.upper_layer import get_timing
     from .learning.checkpoint import load_lower_layer
-    from .operator.characters import _check_char
+    from .operator.characters import check_char
     from .presets import RunSettings
     from .study import upper_recording
     from .study.tasks import TRIAL_SEED
 
-    _check_char(a.char)
+    check_char(a.char)
     trials = check_int(a.trials, "--trials", 1, MAX_TRIALS)  # its cost: efb_pin._checks
     # the trials use seeds seed + 1000 .. seed + 1000 + trials - 1; without --upper-data the
     # upper recording is collected with the seed (index 100)

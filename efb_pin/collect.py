@@ -26,7 +26,7 @@ from .dynamics.model import RobotModel, load_crane_x7
 from .dynamics.whiteboard import Whiteboard
 from .episode import Recorder, bilateral_episode
 from .errors import EfbPinError, InvalidInput, OutputBusy, UnreachableBoard
-from .operator.characters import SUPPORTED_CHARACTERS, _check_char
+from .operator.characters import SUPPORTED_CHARACTERS, check_char
 from .operator.hand import SimulatedOperator
 from .operator.plan import Variation, plan_writing
 from .presets import CRANE_X7_RIG, ControlGains, OperatorStyle
@@ -71,10 +71,9 @@ def max_collection_seed(last_index: int) -> int:
     """The largest session seed whose demonstrations up to index ``last_index`` can be
     recorded: the episode of demonstration i is seeded ``1000 seed + i`` and seeds its two
     plants twice that (+ 1), which must fit the plant's limit (2**63 - 1)."""
-    from ._checks import MAX_SEED
-    from .dynamics import plant
+    from .dynamics.plant import MAX_PLANT_SEED
 
-    top = getattr(plant, "MAX_SEED", MAX_SEED)
+    top = MAX_PLANT_SEED
     return max(-1, ((top - 1) // 2 - int(last_index)) // 1000)
 
 
@@ -85,10 +84,9 @@ def check_collection_seed(seed, last_index: int, name: str = "seed") -> int:
 
     top = max_collection_seed(last_index)
     if top < 0:  # no seed at all fits: the index is what is too large, say so
-        from ._checks import MAX_SEED
-        from .dynamics import plant
+        from .dynamics.plant import MAX_PLANT_SEED
 
-        largest = (getattr(plant, "MAX_SEED", MAX_SEED) - 1) // 2
+        largest = (MAX_PLANT_SEED - 1) // 2
         raise InvalidInput(
             f"demonstration index {last_index} is too large: the simulation of demonstration i "
             f"is seeded 2 (1000 seed + i) + 1, which must fit 2**63 - 1, so the last index "
@@ -137,7 +135,7 @@ def record_demonstration(
             ``"follower"``), e.g. a :class:`~efb_pin.episode.TimingRecorder` to time the tick;
             default: a plain :class:`~efb_pin.episode.Recorder`.
     """
-    char = _check_char(char)
+    char = check_char(char)
     index = check_int(index, "index")
     seed = check_collection_seed(seed, index)
     if not isinstance(setup, CollectionSetup):
@@ -220,7 +218,7 @@ class _PartialStore:
     command's identity. Held locked (``flock``) while a collection runs."""
 
     def __init__(self, out: Path, identity: dict):
-        from ._io import _lock_dir, partial_dir
+        from ._io import lock_dir, partial_dir
 
         self.dir = partial_dir(out)
         self.identity = json.loads(json.dumps(identity))
@@ -231,7 +229,7 @@ class _PartialStore:
             self.dir.mkdir(exist_ok=True)
         except OSError as exc:
             raise InvalidInput(f"cannot create {self.dir}: {exc.strerror or exc}") from None
-        self._fd = _lock_dir(self.dir)
+        self._fd = lock_dir(self.dir)
         if self._fd is None:
             raise OutputBusy(f"another process is collecting into {out} (it holds {self.dir})")
         try:
@@ -332,7 +330,7 @@ def collect_demonstrations(
     from ._io import check_writable, remove_stale_temporaries
     from ._progress import progress_bar
 
-    char = _check_char(char)
+    char = check_char(char)
     n_demos = check_int(n_demos, "n_demos", 1, MAX_DEMOS)  # MAX_DEMOS: memory, time
     first_index = check_int(first_index, "first_index")
     seed = check_collection_seed(seed, first_index + n_demos - 1)

@@ -38,10 +38,10 @@ def check_demo_arguments(a) -> Path:
     ``--overwrite``; the default one is a fresh ``efb_pin_demo/<char>_<model>_seed<seed>``)."""
     from ._checks import MAX_EPOCHS, MAX_TRIALS, check_int, check_number, check_seed
     from ._io import check_output_dir
-    from .operator.characters import _check_char
+    from .operator.characters import check_char
     from .study.tasks import TRIAL_SEED
 
-    _check_char(a.char)
+    check_char(a.char)
     trials = check_int(a.trials, "--trials", 1, MAX_TRIALS)  # the bounds' costs: efb_pin._checks
     check_int(a.epochs, "--epochs", 1, MAX_EPOCHS)
     check_number(a.feedback_gain, "--feedback-gain")

@@ -33,7 +33,7 @@ from ._stop import check_stop
 from .control.bilateral import BilateralController
 from .control.hybrid import HybridController
 from .dynamics.model import RobotModel
-from .dynamics.plant import Plant
+from .dynamics.plant import MAX_PLANT_SEED, Plant
 from .dynamics.whiteboard import Whiteboard
 from .errors import InvalidInput
 from .presets import CRANE_X7_RIG, ControlGains
@@ -350,13 +350,11 @@ def _is_int(v) -> bool:
 def _check_episode_args(robot, gains, seed, recorder, plant_seed) -> None:
     """The checks :class:`Plant` does not do itself (its own come first otherwise: a seed
     of the wrong type would end in a TypeError before them)."""
-    from .dynamics.plant import MAX_SEED
-
     check_instance(robot, "robot", RobotModel, hint="; e.g. load_crane_x7()")
     check_instance(gains, "gains", ControlGains, hint="; e.g. CRANE_X7_RIG")
     check_instance(recorder, "recorder", Recorder, none=True)
-    if not _is_int(seed) or not 0 <= plant_seed <= MAX_SEED:
-        top = MAX_SEED if plant_seed is seed else (MAX_SEED - 1) // 2
+    if not _is_int(seed) or not 0 <= plant_seed <= MAX_PLANT_SEED:
+        top = MAX_PLANT_SEED if plant_seed is seed else (MAX_PLANT_SEED - 1) // 2
         raise InvalidInput(f"seed={short_repr(seed)} must be an int from 0 to {top} (the plants' "
                            "seeds must fit 2**63 - 1)")
 

@@ -26,12 +26,12 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from .._checks import check_array, check_int
+from .._checks import check_array, check_int, check_seed
 from ..errors import InvalidInput, SimulationDiverged
 from .model import RobotModel, joint_friction
 from .plant import (
-    _ArmsSettings,
-    check_seed,
+    MAX_PLANT_SEED,
+    ArmsSettings,
     divergence_reason,
     pen_tips,
     state_record,
@@ -48,7 +48,7 @@ ABA_MODES = ("loop", "parallel")
 Pinocchio's ``abaInParallel`` (WORLD convention, last bits differ)."""
 
 
-class BatchPlant(_ArmsSettings):
+class BatchPlant(ArmsSettings):
     """B simulated arms in lockstep (see the module docstring).
 
     Args:
@@ -91,7 +91,7 @@ class BatchPlant(_ArmsSettings):
                         max_penetration)
         nq, nv = robot.nq, robot.nv
         q0 = check_array(q0, "q0", ("B", nq), copy=True)
-        seeds = [check_seed(s, f"seeds[{i}]") for i, s in enumerate(seeds)]
+        seeds = [check_seed(s, f"seeds[{i}]", maximum=MAX_PLANT_SEED) for i, s in enumerate(seeds)]
         if len(seeds) != len(q0) or not seeds:
             raise InvalidInput(f"seeds has {len(seeds)} entries, q0 has {len(q0)} rows (need >= 1)")
         self.aba = aba

@@ -26,28 +26,19 @@ import math
 import numpy as np
 import pinocchio as pin
 
-from .._checks import check_array, check_int, check_number
+from .._checks import check_array, check_int, check_number, check_seed
 from ..errors import InvalidInput, SimulationDiverged
 from .model import RobotModel, joint_friction
 from .whiteboard import Whiteboard, contact_law
 
-__all__ = ["MAX_SEED", "Plant", "check_seed", "divergence_reason", "encoder_reading", "pen_tips",
+__all__ = ["MAX_PLANT_SEED", "Plant", "divergence_reason", "encoder_reading", "pen_tips",
            "state_record", "torque_array"]
 
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 _F64 = np.dtype(np.float64)
 
-MAX_SEED = 2**63 - 1
+MAX_PLANT_SEED = 2**63 - 1
 """The largest seed a plant takes: seeds are stored as int64 with every recording."""
-
-
-def check_seed(seed, name: str = "seed") -> int:
-    """``seed`` as an int in [0, :data:`MAX_SEED`], else :class:`InvalidInput` naming it."""
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not (
-        0 <= seed <= MAX_SEED
-    ):
-        raise InvalidInput(f"{name}={seed!r} must be an int from 0 to 2**63 - 1")
-    return int(seed)
 
 
 def torque_array(value, name: str, nv: int) -> np.ndarray:
@@ -138,7 +129,7 @@ def _reach_bound(robot: RobotModel) -> float:
     return reach
 
 
-class _ArmsSettings:
+class ArmsSettings:
     """The settings of a plant of one arm (:class:`Plant`) or of B arms in lockstep
     (:class:`~efb_pin.dynamics.batch.BatchPlant`), checked and derived in one place."""
 
@@ -187,7 +178,7 @@ def _readonly(a: np.ndarray) -> np.ndarray:
     return out
 
 
-class Plant(_ArmsSettings):
+class Plant(ArmsSettings):
     """One simulated arm, optionally with a pen touching a whiteboard.
 
     Args:
@@ -227,7 +218,7 @@ class Plant(_ArmsSettings):
         max_speed: float = 50.0,
         max_penetration: float = 0.02,
     ):
-        seed = check_seed(seed)
+        seed = check_seed(seed, maximum=MAX_PLANT_SEED)
         self._configure(robot, board, dt, substeps, friction, quantize, angle_noise, max_speed,
                         max_penetration)
         self.rng = np.random.default_rng(seed)

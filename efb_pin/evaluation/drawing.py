@@ -36,7 +36,7 @@ import numpy as np
 from .._checks import check_array, check_number
 from .._io import check_writable, write_bytes_atomic
 from ..errors import InvalidInput, check_choice
-from .geometry import ink_areas
+from .geometry import ink_areas, segments
 
 __all__ = [
     "DEFAULT_PEN_WIDTH",
@@ -202,13 +202,6 @@ class Canvas:
 # ----------------------------------------------------------------------------- raster
 
 
-def _segments(lines: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-    """Start and end points (k, 2) of every segment; a dot is a zero-length segment."""
-    a = [p[:-1] if len(p) > 1 else p for p in lines]
-    b = [p[1:] if len(p) > 1 else p for p in lines]
-    return np.concatenate(a), np.concatenate(b)
-
-
 def _paint_capsules(img: np.ndarray, p0: np.ndarray, p1: np.ndarray, radius: float) -> None:
     """Set every pixel whose centre is within ``radius`` [px] of a segment p0-p1 (pixel coords)."""
     h, w = img.shape
@@ -318,7 +311,7 @@ def rasterize(
     if method == "opencv":
         return _rasterize_opencv(lines, canvas, width_px)
     img = np.zeros(canvas.shape, dtype=bool)
-    p0, p1 = _segments([canvas.to_pixels(p) for p in lines])
+    p0, p1 = segments([canvas.to_pixels(p) for p in lines])
     _paint_capsules(img, p0, p1, width_px / 2.0)
     return img
 

@@ -56,6 +56,7 @@ __all__ = [
     "SCAN_DIRECTIONS",
     "ink_areas",
     "scan_direction",
+    "segments",
     "scan_spacing",
 ]
 
@@ -91,7 +92,7 @@ MAX_SCANLINES = 4_000_000
 MAX_PAIRS_PER_BATCH = 1 << 18
 
 
-def _segments(lines: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+def segments(lines: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     """Start and end points, each (k, 2), of every segment; a dot is a zero-length segment."""
     if not lines:
         return np.zeros((0, 2)), np.zeros((0, 2))
@@ -258,8 +259,8 @@ def ink_areas(
     (|A|, |B|, |A ∪ B|) [m²]; the intersection is |A| + |B| - |A ∪ B|.
     """
     r = pen_width / 2.0
-    a0, a1 = _segments(ref)
-    b0, b1 = _segments(out)
+    a0, a1 = segments(ref)
+    b0, b1 = segments(out)
     if len(a0) + len(b0) == 0:
         return 0.0, 0.0, 0.0
     phi = scan_direction(np.concatenate((a0, b0)), np.concatenate((a1, b1)))

@@ -21,7 +21,8 @@ import numpy as np
 from .._checks import check_array, check_number
 from ..errors import InvalidInput
 from ..operator.characters import resample_polyline
-from .drawing import DEFAULT_PX_PER_M, Polylines, _segments, as_drawing
+from .drawing import DEFAULT_PX_PER_M, Polylines, as_drawing
+from .geometry import segments
 
 __all__ = [
     "recovery_time",
@@ -55,7 +56,7 @@ def _decimate(p: np.ndarray, tol: float) -> np.ndarray:
 def _directed_mean_distance(a: list[np.ndarray], b: list[np.ndarray], res: float) -> float:
     """Mean distance [m] from points sampled every <= ``res`` [m] along drawing a to drawing b."""
     pts = np.concatenate([resample_polyline(p, res) for p in a])
-    p0, p1 = _segments([_decimate(p, 0.25 * res) for p in b])
+    p0, p1 = segments([_decimate(p, 0.25 * res) for p in b])
     d = p1 - p0
     dd = np.einsum("ij,ij->i", d, d)
     inv = np.where(dd > 0, 1.0 / np.where(dd > 0, dd, 1.0), 0.0)

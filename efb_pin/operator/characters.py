@@ -26,6 +26,7 @@ from ..errors import InvalidInput, UnknownCharacter
 __all__ = [
     "FONT_NAME",
     "SUPPORTED_CHARACTERS",
+    "check_char",
     "glyph_strokes",
     "glyph_aspect",
     "resample_polyline",
@@ -89,7 +90,9 @@ def _normalised(char: str) -> tuple[np.ndarray, ...]:
     return tuple(out)
 
 
-def _check_char(char: object) -> str:
+def check_char(char: object) -> str:
+    """``char`` if it is one of :data:`SUPPORTED_CHARACTERS`; else :class:`UnknownCharacter`
+    (or :class:`InvalidInput` for a non-str) listing the supported ones."""
     if not isinstance(char, str):
         raise InvalidInput(
             f"char must be a one-character str, got {type(char).__name__} {char!r}; "
@@ -122,7 +125,7 @@ def glyph_strokes(char: str) -> list[np.ndarray]:
     InvalidInput
         ``char`` is not a str.
     """
-    char = _check_char(char)
+    char = check_char(char)
     return [s.copy() for s in _normalised(char)]
 
 
@@ -131,7 +134,7 @@ def glyph_aspect(char: str) -> float:
 
     Can be 0 for glyphs that are a single vertical line ('I').
     """
-    pts = np.concatenate(_normalised(_check_char(char)))
+    pts = np.concatenate(_normalised(check_char(char)))
     width, height = pts.max(axis=0) - pts.min(axis=0)
     return float(width / height)
 

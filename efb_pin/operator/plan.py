@@ -29,7 +29,7 @@ from .._checks import (
 )
 from ..errors import InvalidInput
 from ..presets import OperatorStyle
-from .characters import _check_char, character_strokes, resample_polyline
+from .characters import check_char, character_strokes, resample_polyline
 
 __all__ = ["Variation", "WritingPlan", "plan_writing"]
 
@@ -194,7 +194,7 @@ def plan_writing(
     :data:`~efb_pin._checks.MAX_PLAN_SAMPLES` samples (a style too slow for the character)
     is refused with :class:`~efb_pin.errors.InvalidInput` before it is built.
     """
-    char = _check_char(char)
+    char = check_char(char)
     check_instance(style, "style", OperatorStyle)
     check_instance(variation, "variation", Variation)
     check_number(dt, "dt [s]", minimum=MIN_DT, maximum=MAX_DT)

@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 
-from ..operator.characters import _check_char
+from ..operator.characters import check_char
 from ..collect import CollectionSetup, collect_demonstrations, record_demonstration
 from ..errors import check_choice
 from ..recording import Demonstration, load_demonstrations, save_demonstrations
@@ -76,7 +76,7 @@ def demonstrations_path(
     char: str, n_demos: int = 7, seed: int = 0, setup: CollectionSetup = CollectionSetup()
 ) -> Path:
     """Where :func:`demonstrations` stores its file."""
-    char = _check_char(char)
+    char = check_char(char)
     key = _key("demos", char, n_demos, seed, _setup_repr(setup), _source_hash(_PRODUCERS))
     return cache_dir() / f"demos_{char}_{key}.h5"
 
@@ -85,7 +85,7 @@ def upper_recording_path(
     char: str, seed: int = 0, index: int = UPPER_INDEX, setup: CollectionSetup = CollectionSetup()
 ) -> Path:
     """Where :func:`upper_recording` stores its file."""
-    char = _check_char(char)
+    char = check_char(char)
     key = _key("upper", char, seed, index, _setup_repr(setup), _source_hash(_PRODUCERS))
     return cache_dir() / f"upper_{char}_{index}_{key}.h5"
 
@@ -141,7 +141,7 @@ def demonstrations(
 ) -> list[Demonstration]:
     """The training demonstrations of ``char`` (indices 0..n-1), from the cache if there
     and intact (:func:`_load_checked`), else collected (again)."""
-    char = _check_char(char)
+    char = check_char(char)
     path = demonstrations_path(char, n_demos, seed, setup)
     if path.exists():
         demos = _load_checked(path)
@@ -157,7 +157,7 @@ def upper_recording(
 ) -> Demonstration:
     """A recording the upper layer replays for ``char``: a bilateral demonstration made in
     advance (index :data:`UPPER_INDEX` and up, so never a training demonstration)."""
-    char = _check_char(char)
+    char = check_char(char)
     path = upper_recording_path(char, seed, index, setup)
     if path.exists():
         demos = _load_checked(path)
@@ -335,7 +335,7 @@ def run_study(
     from ..hierarchy.batch import evaluate_batch
     from ..hierarchy.runtime import RunSettings
 
-    char = _check_char(char)
+    char = check_char(char)
     threads = torch.get_num_threads() if threads is None else threads
     demos = demonstrations(train_char, 7, seed, progress=progress)
     lower, run_dir = lower_layer(demos, model, upper_content, epochs, seed, progress,
