@@ -84,7 +84,7 @@ def the_lower_layer(kind: str, untrained: bool):
     demos = study.demonstrations("A", 7, 0, progress=False)
     if not untrained:
         recipe = Recipe()
-        _, done = study.cache.training_status(demos, kind, "theta,dtheta,tau", recipe, 0, 1)
+        _, done = study.store.training_status(demos, kind, "theta,dtheta,tau", recipe, 0, 1)
         if done:
             lower, _ = study.lower_layer(demos, kind, progress=False, threads=1)
             return lower, f"trained {kind} (study store, epoch {lower.config.get('epoch')})"

@@ -3,7 +3,7 @@
     python benchmarks/bench_demo.py [--epochs 1000] [--threads N] [--char 4] [--end-to-end]
 
 By default the demo's stages are run and timed one by one in this process, in a fresh
-temporary store (``EFB_PIN_CACHE``), exactly as :func:`efb_pin.study.run_study` runs them:
+temporary store (``EFB_PIN_CACHE``), exactly as :func:`efb_pin.demo_study.run_study` runs them:
 collect the 7 'A' demonstrations, record the upper layer's '4', train the MLP (the paper's
 recipe, ``--epochs`` epochs, on ``--threads`` torch threads: the demo's default is torch's
 own count), and 5 + 5 trials. With ``--end-to-end`` the demo command itself is run in a

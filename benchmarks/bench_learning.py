@@ -308,7 +308,7 @@ def store_comparison(args, demos, train_demos, val_demos, rates, floor, flops) -
     recipe = Recipe(epochs=args.epochs)
     lowers, vals = {}, {}
     for seed in (0, 1, 2):
-        _, done = study.cache.training_status(demos, "mlp", UPPER, recipe, seed, 1)
+        _, done = study.store.training_status(demos, "mlp", UPPER, recipe, seed, 1)
         if not done:
             print(f"the study store has no float32 MLP of seed {seed} at {args.epochs} epochs "
                   "(train it with the study, or drop --store)")

@@ -87,7 +87,7 @@ def _cmd_run(a) -> int:
     check_seed(a.seed, "--seed", offset=TRIAL_SEED + trials - 1)
     if not a.upper_data:
         from .collect import check_collection_seed
-        from .study.cache import UPPER_INDEX
+        from .study.store import UPPER_INDEX
 
         check_collection_seed(a.seed, UPPER_INDEX, "--seed")
     timing = {}

@@ -48,7 +48,7 @@ def check_demo_arguments(a) -> Path:
     # the recordings use the seed, the trials seed + 1000 .. seed + 1000 + trials - 1
     check_seed(a.seed, "--seed", offset=TRIAL_SEED + trials - 1)
     from .collect import check_collection_seed
-    from .study.cache import UPPER_INDEX
+    from .study.store import UPPER_INDEX
 
     check_collection_seed(a.seed, UPPER_INDEX, "--seed")  # the demonstrations and recordings
     if getattr(a, "meshcat", False) and getattr(a, "html", None):
@@ -92,7 +92,7 @@ def run_demo(a) -> int:
     from ._io import json_text, staged_dir, write_text_atomic
     from .evaluation.drawing import ink_polylines, save_comparison_png
     from .evaluation.trials import diverged_text
-    from .study import result_json, run_study
+    from .demo_study import result_json, run_study
 
     out = check_demo_arguments(a)
     a._hint = lambda a: f"nothing was written to {out}"

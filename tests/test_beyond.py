@@ -147,7 +147,7 @@ def test_teaching_sets_in_the_spec_and_the_plan():
 def test_a_multi_character_training_validates_on_every_character(tmp_path, monkeypatch):
     """Each character's last n_val demonstrations validate; the rest train."""
     monkeypatch.setenv("EFB_PIN_CACHE", str(tmp_path))
-    from efb_pin.study import cache
+    from efb_pin.study import store as cache
 
     tasks = [CollectTask(c, 4, 0) for c in "AOL"]
     for t in tasks:  # stand-ins for the collected files

@@ -87,7 +87,7 @@ def no_simulation(monkeypatch):
         raise AssertionError("work started before the arguments were checked")
 
     for target in ("efb_pin.collect.record_demonstration", "efb_pin.collect.load_crane_x7",
-                   "efb_pin.evaluation.trials.run_autonomous", "efb_pin.study.run_study",
+                   "efb_pin.evaluation.trials.run_autonomous", "efb_pin.demo_study.run_study",
                    "efb_pin.study.upper_recording", "efb_pin.learning.train_lower_layer"):
         monkeypatch.setattr(target, refuse)
 
@@ -132,11 +132,11 @@ def test_1_every_output_of_an_evaluation_shows_the_diverged_trials(tmp_path):
 
 
 def test_1_the_demo_prints_the_diverged_trials(monkeypatch, tmp_path, capsys):
-    from efb_pin.study.cache import StudyResult
+    from efb_pin.demo_study import StudyResult
 
     rec = circle_recording()
     res = StudyResult("1", "mlp", fake_evaluation(rec), fake_evaluation(rec), {"character": "1"})
-    monkeypatch.setattr("efb_pin.study.run_study", lambda *a, **k: (res, rec))
+    monkeypatch.setattr("efb_pin.demo_study.run_study", lambda *a, **k: (res, rec))
     assert main(["demo", "--char", "1", "--trials", "2", "--out", str(tmp_path / "demo")]) == 0
     printed = capsys.readouterr().out
     assert "w/o feedback: 1 of 2 trials diverged" in printed

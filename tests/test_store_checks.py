@@ -43,7 +43,7 @@ def test_a_sidecar_changed_after_it_was_written_does_not_load(tmp_path):
 
 
 def test_a_damaged_training_in_the_store_is_trained_again(store):
-    from efb_pin.study import cache
+    from efb_pin.study import store as cache
 
     demos = [make_demo(i, T=300) for i in range(3)]
     kw = dict(model="mlp", upper="theta", recipe=Recipe(epochs=2), threads=1, n_val=1,
@@ -61,7 +61,7 @@ def test_a_damaged_training_in_the_store_is_trained_again(store):
 def test_a_changed_demonstration_file_is_collected_again(store):
     import h5py
 
-    from efb_pin.study import cache
+    from efb_pin.study import store as cache
 
     demos = cache.demonstrations("1", n_demos=1, seed=0, progress=False)
     path = cache.demonstrations_path("1", 1, 0)

@@ -265,7 +265,7 @@ def write_study_outputs(out: Path, plan, docs: dict, timings: dict, missing=()) 
     """Write results/, tables/, figures/ and report.html for the evaluations in ``docs``
     (``missing``: labels of the evaluations not done yet, listed in the report)."""
     from ..learning.train import TRAINING_VERSION
-    from .cache import cache_dir
+    from .store import cache_dir
 
     out = Path(out)
     res_dir, tab_dir, fig_dir = out / "results", out / "tables", out / "figures"

@@ -63,7 +63,7 @@ class Plan:
 
 def expand(spec: StudySpec) -> Plan:
     """The tasks of ``spec`` in dependency order (shared tasks appear once)."""
-    from .cache import UPPER_INDEX
+    from .store import UPPER_INDEX
 
     plan = Plan(spec)
     seen: set = set()
@@ -102,7 +102,7 @@ def expand(spec: StudySpec) -> Plan:
 
 
 def _rates() -> dict:
-    from .cache import cache_dir
+    from .store import cache_dir
 
     p = cache_dir() / "rates.json"
     rates = dict(DEFAULT_RATES)
@@ -199,7 +199,7 @@ def run(
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise InvalidInput(f"--out {out} exists and is not a folder")
-    from .cache import cache_dir
+    from .store import cache_dir
 
     if store is not None:
         os.environ["EFB_PIN_CACHE"] = str(Path(store).resolve())
@@ -244,7 +244,7 @@ def run(
 
 def _update_rates(measured: dict) -> None:
     from .._io import write_text_atomic
-    from .cache import cache_dir
+    from .store import cache_dir
 
     if not measured:
         return

@@ -304,7 +304,7 @@ class StudySpec:
         :data:`~efb_pin._checks.MAX_STUDY_TRIALS` (counted per part, shared tasks twice:
         an upper bound of what :func:`~efb_pin.study.runner.expand` makes)."""
         from ..collect import check_collection_seed
-        from .cache import UPPER_INDEX
+        from .store import UPPER_INDEX
 
         last = UPPER_INDEX + max(self.part_recordings(p) for p in self.parts) - 1
         check_collection_seed(self.collection_seed, last, "collection_seed")

@@ -68,12 +68,12 @@ class CollectTask:
         return f"collect {self.char} x{self.n_demos}"
 
     def done(self) -> bool:
-        from . import cache
+        from . import store as cache
 
         return cache.demonstrations_path(self.char, self.n_demos, self.seed).exists()
 
     def run(self):
-        from . import cache
+        from . import store as cache
 
         path = str(cache.demonstrations_path(self.char, self.n_demos, self.seed))
         if path not in _MEMO:  # tasks ask for the same data many times: load it once
@@ -94,12 +94,12 @@ class RecordTask:
         return f"record {self.char} #{self.index}"
 
     def done(self) -> bool:
-        from . import cache
+        from . import store as cache
 
         return cache.upper_recording_path(self.char, self.seed, self.index).exists()
 
     def run(self):
-        from . import cache
+        from . import store as cache
 
         path = str(cache.upper_recording_path(self.char, self.seed, self.index))
         if path not in _MEMO:
@@ -175,7 +175,7 @@ class TrainTask:
 
     def status(self) -> tuple[Path | None, bool]:
         """``(run folder, finished?)``; (None, False) while its data is not collected."""
-        from . import cache
+        from . import store as cache
 
         if self not in _MEMO:
             if not all(d.done() for d in self.data):
@@ -197,7 +197,7 @@ class TrainTask:
 
     def run(self) -> dict:
         """Train (or find) the lower layer; returns a summary of the run."""
-        from . import cache
+        from . import store as cache
 
         t0 = time.perf_counter()
         was_done = self.done()
@@ -250,7 +250,7 @@ def _stored_eval(js: Path) -> dict | None:
     """A stored evaluation document, or None (with a warning: it is computed again) if it
     is unreadable, of another format or version, or another key's document copied under
     this name (its ``key`` is its file name's)."""
-    from .cache import damaged
+    from .store import damaged
 
     try:
         doc = json.loads(js.read_text())
@@ -293,7 +293,7 @@ class EvalTask:
         return _MEMO[memo]
 
     def paths(self) -> tuple[Path, Path]:
-        from .cache import cache_dir
+        from .store import cache_dir
 
         k = self.key()
         d = cache_dir() / "eval"
