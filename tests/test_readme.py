@@ -1,28 +1,140 @@
-"""The README's result tables are generated from the committed JSON in docs/results/."""
+"""The README and the documents in docs/ show only numbers generated from, or checked
+against, the committed JSON in docs/results/; their Layout, links, command lines and the
+"Using it" snippet match the code."""
 
 from __future__ import annotations
 
+import ast
+import importlib.util
+import json
 import re
+import shlex
+import shutil
 from pathlib import Path
 
-from efb_pin.study.report import README_END, readme_blocks, update_readme
+import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
+RESULTS = ROOT / "docs" / "results"
+END = "<!-- /results -->"  # a generated block's closing line (the tool's README_END)
+MARK = re.compile(r"<!-- results:([\w./#-]+) -->")
 
 
-def test_readme_tables_equal_the_committed_results():
-    readme = (ROOT / "README.md").read_text(encoding="utf-8")
-    blocks = readme_blocks(ROOT / "docs" / "results")
-    marked = re.findall(r"<!-- results:([\w./#-]+) -->", readme)
-    assert marked, "the README has no generated result tables"
-    for name in marked:
-        assert name in blocks, f"README block {name!r} has no docs/results/{name}.json"
-    assert update_readme(readme, blocks) == readme, (
-        "README tables differ from docs/results: run python benchmarks/update_readme.py")
+def _tool():
+    """benchmarks/update_readme.py as a module (benchmarks/ is no package)."""
+    spec = importlib.util.spec_from_file_location("update_readme", ROOT / "benchmarks" /
+                                                  "update_readme.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _read(path: Path) -> str:
+    return path.read_text(encoding="utf-8")
+
+
+def _section(text: str, heading: str) -> str:
+    """The body of the ``## heading`` section of a markdown text, up to the next ``## ``."""
+    start = text.index(f"\n## {heading}\n") + len(heading) + 5
+    end = text.find("\n## ", start)
+    return text[start:] if end < 0 else text[start:end]
+
+
+# ----------------------------------------------------------------- generated result tables
+
+
+def test_the_tool_reads_the_readme_and_every_document_in_docs():
+    names = [p.relative_to(ROOT).as_posix() for p in _tool().documents(ROOT)]
+    assert names[0] == "README.md"
+    for doc in ("results", "beyond", "speed", "reliability", "reference"):
+        assert f"docs/{doc}.md" in names
+    assert names == ["README.md", *sorted(p.relative_to(ROOT).as_posix()
+                                          for p in (ROOT / "docs").glob("*.md"))]
+
+
+def test_every_document_equals_the_committed_results():
+    tool = _tool()
+    blocks = tool.readme_blocks(RESULTS)
+    for path in tool.documents(ROOT):
+        text = _read(path)
+        for name in MARK.findall(text):
+            assert name in blocks, f"{path.name}: block {name!r} has no docs/results JSON"
+        assert tool.update_readme(text, blocks) == text, (
+            f"{path.name}: tables differ from docs/results: run python benchmarks/update_readme.py")
+    assert tool.main(["--check"]) == 0
+
+
+def test_every_committed_part_is_shown_somewhere():
+    """Each docs/results/<study>/<part>.json is shown whole, or table by table, in the README
+    or a document: nothing committed is left out of them by the move to docs/."""
+    tool = _tool()
+    parts = {k for k in tool.readme_blocks(RESULTS) if "#" not in k}
+    shown = {m.split("#")[0] for p in tool.documents(ROOT) for m in MARK.findall(_read(p))}
+    assert parts == shown
+    readme = set(MARK.findall(_read(ROOT / "README.md")))
+    assert {"paper/main#main-mean-std-over-seeds",
+            "paper/main#main-feedback-effect-with-without"} <= readme  # the main table
+
+
+def _copy_repo(tmp: Path) -> Path:
+    """The README, docs/*.md and docs/results/ of this repository under ``tmp``."""
+    shutil.copy(ROOT / "README.md", tmp / "README.md")
+    (tmp / "docs").mkdir()
+    for doc in (ROOT / "docs").glob("*.md"):
+        shutil.copy(doc, tmp / "docs" / doc.name)
+    shutil.copytree(RESULTS, tmp / "docs" / "results")
+    return tmp
+
+
+def _change_a_number_in_a_block(path: Path) -> None:
+    """Replace the first decimal number of the first generated block of ``path`` by another."""
+    text = _read(path)
+    start = MARK.search(text).end()
+    m = re.compile(r"\d\.\d{3}").search(text, start)
+    assert m and m.start() < text.index(END, start)
+    wrong = "9.999" if m.group() != "9.999" else "1.111"
+    path.write_text(text[:m.start()] + wrong + text[m.end():], encoding="utf-8")
+
+
+def test_a_number_changed_in_any_document_fails_the_check(tmp_path, capsys):
+    tool = _tool()
+    root = _copy_repo(tmp_path)
+    assert tool.main(["--check", "--root", str(root)]) == 0
+    with_blocks = [p for p in tool.documents(root) if MARK.search(_read(p))]
+    assert {p.name for p in with_blocks} >= {"README.md", "results.md", "beyond.md"}
+    for path in with_blocks:
+        kept = _read(path)
+        _change_a_number_in_a_block(path)
+        capsys.readouterr()
+        assert tool.main(["--check", "--root", str(root)]) == 1, path.name
+        assert f"{path.relative_to(root).as_posix()}: result tables differ" in capsys.readouterr().err
+        assert tool.main(["--root", str(root)]) == 0  # regenerated ...
+        assert _read(path) == kept                      # ... back to the committed numbers
+
+
+def test_a_number_changed_in_the_json_fails_the_check(tmp_path, capsys):
+    tool = _tool()
+    root = _copy_repo(tmp_path)
+    path = root / "docs" / "results" / "faults" / "faults.json"
+    doc = json.loads(_read(path))
+    for trial in doc["evaluations"][0]["trials"]:
+        trial["iou_2mm"] = 0.999
+    path.write_text(json.dumps(doc), encoding="utf-8")
+    assert tool.main(["--check", "--root", str(root)]) == 1
+    assert "docs/beyond.md: result tables differ" in capsys.readouterr().err
+
+
+def test_a_block_without_json_fails_the_check(tmp_path, capsys):
+    tool = _tool()
+    root = _copy_repo(tmp_path)
+    with open(root / "docs" / "speed.md", "a", encoding="utf-8") as f:
+        f.write("\n<!-- results:paper/no_such_part -->\n| 1 |\n" + END + "\n")
+    assert tool.main(["--check", "--root", str(root)]) == 1
+    assert "docs/speed.md: paper/no_such_part" in capsys.readouterr().err
 
 
 def test_one_table_of_a_part_by_its_slug():
-    blocks = readme_blocks(ROOT / "docs" / "results")
+    blocks = _tool().readme_blocks(RESULTS)
     whole = blocks["paper/main"]
     singles = [v for k, v in blocks.items() if k.startswith("paper/main#")]
     assert len(singles) == 3 and "\n\n".join(singles) == whole
@@ -30,25 +142,26 @@ def test_one_table_of_a_part_by_its_slug():
 
 
 def test_update_readme_replaces_only_marked_blocks():
-    text = "a\n<!-- results:s/p -->\nold\n" + README_END + "\nb\n"
-    out = update_readme(text, {"s/p": "| x |\n|---|\n| 1 |", "s/q": "unused"})
-    assert out == "a\n<!-- results:s/p -->\n| x |\n|---|\n| 1 |\n" + README_END + "\nb\n"
+    text = "a\n<!-- results:s/p -->\nold\n" + END + "\nb\n"
+    out = _tool().update_readme(text, {"s/p": "| x |\n|---|\n| 1 |", "s/q": "unused"})
+    assert out == "a\n<!-- results:s/p -->\n| x |\n|---|\n| 1 |\n" + END + "\nb\n"
 
 
-def test_readme_speed_figures_are_the_committed_benchmark_lines():
-    """The demo's first-run table and the learning benchmark's row quote
-    docs/results/speed/*.json (the last JSON line of each benchmark run)."""
-    import json
+# ------------------------------------------------------------------------ speed figures
 
-    readme = (ROOT / "README.md").read_text(encoding="utf-8")
-    speed = ROOT / "docs" / "results" / "speed"
-    e2e = json.loads((speed / "bench_demo_e2e_xeon.json").read_text())
-    stages = json.loads((speed / "bench_demo_stages_xeon.json").read_text())
-    avx2 = json.loads((speed / "bench_demo_stages_xeon_avx2_200epochs.json").read_text())
-    learn = json.loads((speed / "bench_learning_xeon.json").read_text())
+
+def _speed_quotes(root: Path) -> dict[str, list[str]]:
+    """What the README's first-run table and docs/speed.md's learning row must quote from
+    docs/results/speed/*.json (the last JSON line of each benchmark run), by file."""
+    speed = root / "docs" / "results" / "speed"
+    e2e = json.loads(_read(speed / "bench_demo_e2e_xeon.json"))
+    stages = json.loads(_read(speed / "bench_demo_stages_xeon.json"))
+    avx2 = json.loads(_read(speed / "bench_demo_stages_xeon_avx2_200epochs.json"))
+    learn = json.loads(_read(speed / "bench_learning_xeon.json"))
     assert e2e["end_to_end"] and e2e["epochs"] == stages["epochs"] == 1000
     assert avx2["torch_capability"] == "AVX2" and avx2["epochs"] == 200
-    quoted = [
+    assert not e2e["met"] and not stages["met"]
+    readme = [
         f"**{e2e['first_run_s']:.1f} s**", f"{e2e['floor_s']:.1f} s", f"{e2e['budget_s']:.1f} s",
         f"{stages['first_run_s']:.1f} s", f"{stages['stages_s']['train']:.1f} s",
         f"{stages['train_over_floor']:.2f}× its floor", f"{stages['floor_s']:.1f} s",
@@ -56,12 +169,199 @@ def test_readme_speed_figures_are_the_committed_benchmark_lines():
         f"upper {stages['stages_s']['upper']:.1f} s", f"trials {stages['stages_s']['trials']:.1f} s",
         f"{avx2['stages_s']['train']:.1f} s, {avx2['train_over_floor']:.2f}× its floor",
         f"{avx2['floor_s']:.1f} s",
+    ]
+    speed_md = [
         f"{learn['wall_s']['float32']:.1f} s, {learn['epoch_ms']:.0f} ms/epoch, "
         f"{learn['epoch_over_floor']:.2f}× its floor at the recipe's own shapes "
         f"({learn['floor_epoch_ms']:.1f} ms/epoch)",
         f"bfloat16 {learn['wall_s']['bfloat16']:.1f} s, {learn['speedup_bf16']:.2f}× faster",
     ]
-    missing = [q for q in quoted if q not in readme]
-    assert not missing, f"README speed figures differ from docs/results/speed: {missing}"
-    assert not e2e["met"] and not stages["met"]
-    assert readme.count("**not met**") >= 2
+    return {"README.md": readme, "docs/speed.md": speed_md}
+
+
+def _missing_speed_figures(root: Path) -> list[str]:
+    return [f"{name}: {q}" for name, quotes in _speed_quotes(root).items()
+            for q in quotes if q not in _read(root / name)]
+
+
+def test_speed_figures_are_the_committed_benchmark_lines():
+    missing = _missing_speed_figures(ROOT)
+    assert not missing, f"speed figures differ from docs/results/speed: {missing}"
+    first_run = _section(_read(ROOT / "README.md"), "Set-up on a fresh machine")
+    assert first_run.count("**not met**") == 2  # the two timed rows, both missing the target
+
+
+def test_a_changed_speed_figure_is_found(tmp_path):
+    root = _copy_repo(tmp_path)
+    path = root / "docs" / "results" / "speed" / "bench_learning_xeon.json"
+    doc = json.loads(_read(path))
+    doc["speedup_bf16"] += 0.5
+    path.write_text(json.dumps(doc), encoding="utf-8")
+    assert [m for m in _missing_speed_figures(root) if m.startswith("docs/speed.md: bfloat16")]
+    path = root / "docs" / "results" / "speed" / "bench_demo_e2e_xeon.json"
+    doc = json.loads(_read(path))
+    doc["first_run_s"] += 1.0
+    path.write_text(json.dumps(doc), encoding="utf-8")
+    assert [m for m in _missing_speed_figures(root) if m.startswith("README.md: **")]
+
+
+# ------------------------------------------------------------------------------- Layout
+
+
+def _layout_paths(readme: str) -> set[str]:
+    """Every path the README's Layout table names, relative to the repository.
+
+    In a row's first cell, an item with a '/' is a path from the repository's root and sets
+    the row's folder (itself if it ends with '/', else its parent); an item without one is a
+    file in that folder. In the second cell, a ``*.py`` item with a '/' is a path from the
+    root, one without a file in the row's folder if the first cell names a folder."""
+    rows = [line for line in _section(readme, "Layout").splitlines()
+            if line.startswith("| `")]
+    assert rows, "the README has no Layout table"
+    out = set()
+    for row in rows:
+        where, what = row.split(" | ", 1)
+        folder, names_folder = "", False
+        for item in re.findall(r"`([^`]+)`", where):
+            if "/" in item:
+                names_folder = item.endswith("/")
+                folder = item if names_folder else item.rsplit("/", 1)[0] + "/"
+                out.add(item.rstrip("/"))
+            else:
+                out.add(folder + item)
+        for item in re.findall(r"`([\w./]+\.py)`", what):
+            if "/" in item:
+                out.add(item)
+            elif names_folder:
+                out.add(folder + item)
+    return out
+
+
+def _modules_on_disk() -> set[str]:
+    """Every module of the package and every benchmark; a package's ``__init__.py`` counts as
+    its folder (the Layout names folders, not their ``__init__``)."""
+    out = {"benchmarks/" + p.name for p in (ROOT / "benchmarks").glob("*.py")}
+    for p in (ROOT / "efb_pin").rglob("*.py"):
+        rel = p.relative_to(ROOT).as_posix()
+        out.add(rel.rsplit("/", 1)[0] if p.name == "__init__.py" else rel)
+    return out
+
+
+def test_layout_lists_every_module_and_nothing_that_is_not_there():
+    listed = _layout_paths(_read(ROOT / "README.md"))
+    unlisted = sorted(_modules_on_disk() - listed)
+    assert not unlisted, f"modules missing from the README's Layout table: {unlisted}"
+    gone = sorted(p for p in listed if not (ROOT / p).exists())
+    assert not gone, f"the README's Layout table lists what is not on disk: {gone}"
+
+
+def test_layout_parser_on_a_known_table():
+    readme = ("\n## Layout\n\n| where | what |\n|---|---|\n"
+              "| `efb_pin/x/` | `a.py` (one), `b.py`; see `tests/t.py` |\n"
+              "| `efb_pin/c.py`, `d.py` | mentions `e.py` only |\n\n## Next\n")
+    assert _layout_paths(readme) == {"efb_pin/x", "efb_pin/x/a.py", "efb_pin/x/b.py",
+                                     "tests/t.py", "efb_pin/c.py", "efb_pin/d.py"}
+
+
+# ------------------------------------------------------------------------------- links
+
+
+def _slug(heading: str) -> str:
+    """GitHub's anchor of a markdown heading: lower case, punctuation dropped, spaces '-'."""
+    text = re.sub(r"[^\w\- ]", "", heading.strip().lower().replace("`", ""))
+    return text.replace(" ", "-")
+
+
+def test_every_relative_link_and_anchor_resolves():
+    bad = []
+    for path in _tool().documents(ROOT):
+        for target in re.findall(r"\]\(([^)\s]+)\)", _read(path)):
+            if re.match(r"[a-z]+:", target):
+                continue  # an outside address
+            file, _, anchor = target.partition("#")
+            dest = (path.parent / file).resolve() if file else path
+            if not dest.exists():
+                bad.append(f"{path.name}: {target}")
+            elif anchor and dest.suffix == ".md":
+                headings = re.findall(r"^#+ (.+)$", _read(dest), re.M)
+                if anchor not in {_slug(h) for h in headings}:
+                    bad.append(f"{path.name}: {target} (no such heading)")
+    assert not bad, bad
+
+
+def test_slug_is_githubs():
+    assert _slug("Studies: `efb-pin study`") == "studies-efb-pin-study"
+    assert _slug("The hierarchy at the paper's timescales") == "the-hierarchy-at-the-papers-timescales"
+
+
+# ------------------------------------------------------------------- "Using it" and the CLI
+
+
+def _snippet() -> str:
+    body = _section(_read(ROOT / "README.md"), "Using it")
+    return re.search(r"```python\n(.*?)```", body, re.S).group(1)
+
+
+def test_the_snippet_uses_first_hand_public_names():
+    """Only ``efb_pin``'s own flat names: no ``efb_pin.<module>`` path a reader would have
+    to unlearn when the package's insides move."""
+    import efb_pin
+
+    tree = ast.parse(_snippet())
+    imported = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom):
+            assert node.module == "efb_pin", f"the snippet imports from {node.module}"
+            imported += [a.name for a in node.names]
+        elif isinstance(node, ast.Import):
+            assert [a.name for a in node.names] == ["efb_pin"], "the snippet imports a module"
+        elif (isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name)
+              and node.value.id == "efb_pin"):
+            imported.append(node.attr)
+    assert imported and set(imported) <= set(efb_pin.__all__), set(imported) - set(efb_pin.__all__)
+    assert "RunSettings" in imported and "evaluate" in imported
+    comments = re.findall(r"#.*", _snippet())
+    for name in re.findall(r"efb_pin\.(\w+)", " ".join(comments)):
+        assert name in efb_pin.__all__, name
+
+
+@pytest.mark.integration
+def test_the_snippet_runs(tmp_path, monkeypatch, capsys):
+    """The README's snippet as written, in an empty folder, with one change: its training
+    runs 2 epochs instead of the recipe's 1000 (what is checked is that every call works and
+    prints what the comments say, not the trained network's quality)."""
+    from efb_pin import Recipe
+    from efb_pin.learning import train
+
+    full = train.train_lower_layer
+
+    def short(*args, **kwargs):
+        assert "recipe" not in kwargs  # the snippet uses the paper's recipe
+        return full(*args, recipe=Recipe(epochs=2), progress=False, **kwargs)
+
+    monkeypatch.setattr(train, "train_lower_layer", short)
+    monkeypatch.chdir(tmp_path)
+    exec(compile(_snippet(), "README.md", "exec"), {"__name__": "readme_snippet"})
+    lines = [line for line in capsys.readouterr().out.splitlines() if line.strip()]
+    assert [line.split()[0] for line in lines] == ["False", "True"]  # without, with feedback
+    for line in lines:
+        iou, mse = (float(x) for x in line.split()[1:])
+        assert 0.0 <= iou <= 1.0 and 0.0 < mse < 1.0
+    assert (tmp_path / "data" / "A.h5").is_file() and (tmp_path / "runs" / "mlp").is_dir()
+
+
+def test_every_command_line_in_the_readme_parses():
+    """Each ``efb-pin ...`` line of the README's shell blocks is accepted by the command's
+    parser (no option the program does not have)."""
+    from efb_pin.cli import build_parser
+
+    readme = _read(ROOT / "README.md")
+    lines = [line.split("  #")[0] for block in re.findall(r"```bash\n(.*?)```", readme, re.S)
+             for line in block.splitlines() if line.startswith("efb-pin ")]
+    assert len(lines) >= 6
+    parser = build_parser()
+    for line in lines:
+        try:
+            parser.parse_args(shlex.split(line)[1:])
+        except SystemExit as exc:
+            raise AssertionError(f"the README's command does not parse: {line}") from exc
