@@ -96,6 +96,43 @@ def _change_a_number_in_a_block(path: Path) -> None:
     path.write_text(text[:m.start()] + wrong + text[m.end():], encoding="utf-8")
 
 
+def _effects(block: str) -> dict[tuple[str, str], str]:
+    """``{(network, char): "+0.12 [+0.09, +0.15]"}``: the ΔIoU of a generated effect table,
+    rounded half up to the two decimals the README's reading quotes (minus as '−')."""
+    from decimal import ROUND_HALF_UP, Decimal
+
+    def two(x: str) -> str:
+        return f"{Decimal(x).quantize(Decimal('0.01'), ROUND_HALF_UP):+}".replace("-", "−")
+
+    out = {}
+    for net, char, d, lo, hi in re.findall(
+            r"^\| (\w+) \| (\w) \| [^|]+ \| ([+-][\d.]+) \[([+-][\d.]+), ([+-][\d.]+)\] \|",
+            block, re.M):
+        out[net, char] = f"{two(d)} [{two(lo)}, {two(hi)}]"
+    return out
+
+
+def test_the_readings_quotes_are_the_main_tables():
+    """The README's reading of the main table quotes each ΔIoU interval it discusses as the
+    generated table has it: a re-run that moves a number fails here too, not only in the
+    table."""
+    effect = _tool().readme_blocks(RESULTS)["paper/main#main-feedback-effect-with-without"]
+    quotes = _effects(effect)
+    assert len(quotes) == 6 and quotes["mlp", "A"].startswith("+")
+    reading = " ".join(_section(_read(ROOT / "README.md"), "Main result: the paper's main "
+                                "table, simulated").split())
+    reading = reading[reading.index("What this says"):]
+    missing = [f"{k}: {q}" for k, q in quotes.items() if q not in reading]
+    assert not missing, f"the README's reading differs from the main table: {missing}"
+
+
+def test_effects_on_a_known_table():
+    table = ("| mlp | A | w/ previous g=1 | +0.116 [+0.085, +0.149] | 9 of 9 | x | 9 of 9 |\n"
+             "| lstm | B | w/ previous g=1 | -0.009 [-0.021, +0.003] | 4 of 9 | x | 9 of 9 |\n")
+    assert _effects(table) == {("mlp", "A"): "+0.12 [+0.09, +0.15]",
+                               ("lstm", "B"): "−0.01 [−0.02, +0.00]"}
+
+
 def test_a_number_changed_in_any_document_fails_the_check(tmp_path, capsys):
     tool = _tool()
     root = _copy_repo(tmp_path)
@@ -169,19 +206,25 @@ def _speed_quotes(root: Path) -> dict[str, list[str]]:
         f"upper {stages['stages_s']['upper']:.1f} s", f"trials {stages['stages_s']['trials']:.1f} s",
         f"{avx2['stages_s']['train']:.1f} s, {avx2['train_over_floor']:.2f}× its floor",
         f"{avx2['floor_s']:.1f} s",
+        # the prose around the table and in the known limitations, rounded
+        f"why the training takes {stages['train_over_floor']:.1f}× it",
+        f"trains at {stages['train_over_floor']:.1f}× the epoch's matrix products",
     ]
     speed_md = [
         f"{learn['wall_s']['float32']:.1f} s, {learn['epoch_ms']:.0f} ms/epoch, "
         f"{learn['epoch_over_floor']:.2f}× its floor at the recipe's own shapes "
         f"({learn['floor_epoch_ms']:.1f} ms/epoch)",
         f"bfloat16 {learn['wall_s']['bfloat16']:.1f} s, {learn['speedup_bf16']:.2f}× faster",
+        f"The training runs at {stages['train_over_floor']:.1f}× it",
+        f"why its training takes {stages['train_over_floor']:.1f}× its floor",
     ]
     return {"README.md": readme, "docs/speed.md": speed_md}
 
 
 def _missing_speed_figures(root: Path) -> list[str]:
+    # a quote may be wrapped over two lines of its file: compared with single spaces
     return [f"{name}: {q}" for name, quotes in _speed_quotes(root).items()
-            for q in quotes if q not in _read(root / name)]
+            for q in quotes if q not in " ".join(_read(root / name).split())]
 
 
 def test_speed_figures_are_the_committed_benchmark_lines():
@@ -203,6 +246,13 @@ def test_a_changed_speed_figure_is_found(tmp_path):
     doc["first_run_s"] += 1.0
     path.write_text(json.dumps(doc), encoding="utf-8")
     assert [m for m in _missing_speed_figures(root) if m.startswith("README.md: **")]
+    path = root / "docs" / "results" / "speed" / "bench_demo_stages_xeon.json"
+    doc = json.loads(_read(path))
+    doc["train_over_floor"] = 3.0
+    path.write_text(json.dumps(doc), encoding="utf-8")
+    missing = _missing_speed_figures(root)
+    assert "README.md: trains at 3.0× the epoch's matrix products" in missing
+    assert "docs/speed.md: The training runs at 3.0× it" in missing
 
 
 # ------------------------------------------------------------------------------- Layout
@@ -287,6 +337,52 @@ def test_every_relative_link_and_anchor_resolves():
                 if anchor not in {_slug(h) for h in headings}:
                     bad.append(f"{path.name}: {target} (no such heading)")
     assert not bad, bad
+
+
+def _inline_code(text: str) -> list[str]:
+    """The `inline code` spans of a markdown text, fenced blocks left out."""
+    return re.findall(r"`([^`\n]+)`", re.sub(r"```.*?```", "", text, flags=re.S))
+
+
+def _missing_names(text: str) -> list[str]:
+    """The repository paths (``efb_pin/...``, ``tests/...``, ...) and dotted names
+    (``efb_pin.x.y``) quoted in ``text`` that are not there."""
+    import importlib
+
+    bad = []
+    for span in _inline_code(text):
+        span = span.removeprefix("python -m ")
+        if re.fullmatch(r"(efb_pin|benchmarks|tests|studies|docs|\.ci)/[\w./*-]*", span):
+            if not list(ROOT.glob(span.rstrip("/"))):
+                bad.append(span)
+        elif re.fullmatch(r"efb_pin(\.\w+)+", span):
+            parts = span.split(".")
+            for n in range(len(parts), 0, -1):  # the longest importable module, then names
+                try:
+                    obj = importlib.import_module(".".join(parts[:n]))
+                    break
+                except ImportError:
+                    continue
+            try:
+                for name in parts[n:]:
+                    obj = getattr(obj, name)
+            except AttributeError:
+                bad.append(span)
+    return bad
+
+
+def test_every_named_file_and_python_name_exists():
+    """Nothing the README or a document quotes points at a file or a name that has moved."""
+    bad = {p.name: m for p in _tool().documents(ROOT) if (m := _missing_names(_read(p)))}
+    assert not bad, bad
+
+
+def test_missing_names_on_a_known_text():
+    text = ("`efb_pin.episode.Episode`, `python -m efb_pin.demo`, `tests/test_readme.py`, "
+            "`docs/results/speed/*.json`, `efb_pin.episode.NoSuch`, `efb_pin.no_such.x`, "
+            "`tests/no_such.py`, `runs/mlp`\n```\n`efb_pin.in_a_fence`\n```\n")
+    assert _missing_names(text) == ["efb_pin.episode.NoSuch", "efb_pin.no_such.x",
+                                    "tests/no_such.py"]
 
 
 def test_slug_is_githubs():
