@@ -4,7 +4,8 @@
 (:func:`documents`), every block between
 ``<!-- results:<study>/<part> -->`` and ``<!-- /results -->`` is regenerated from
 ``docs/results/<study>/<part>.json`` with the same code the study report uses
-(:func:`efb_pin.study.report.readme_blocks`). ``--check`` only says whether every file is
+(:func:`readme_blocks`, over
+:func:`efb_pin.study.report.tables_from_results`). ``--check`` only says whether every file is
 current (exit 1 if not, or if a block names no JSON); ``tests/test_readme.py`` runs that check.
 """
 
@@ -15,11 +16,62 @@ import re
 import sys
 from pathlib import Path
 
-from efb_pin.study.report import readme_blocks, update_readme
+from efb_pin.study.report import tables_from_results
 
 ROOT = Path(__file__).resolve().parents[1]
 #: a generated block's opening line; its name is ``<study>/<part>`` or ``<study>/<part>#<slug>``
 MARK = re.compile(r"<!-- results:([\w./#-]+) -->")
+
+
+# ------------------------------------------------------------------- the README's blocks
+
+README_MARK = "<!-- results:{name} -->"
+README_END = "<!-- /results -->"
+
+
+def table_slug(title: str) -> str:
+    """The first five words of a table's title, lower case, joined by '-' (the README's
+    name of one table: ``<!-- results:<study>/<part>#<slug> -->``)."""
+    words = "".join(ch if ch.isalnum() else " " for ch in title.lower()).split()
+    return "-".join(words[:5])
+
+
+def readme_blocks(results_root: str | Path) -> dict[str, str]:
+    """``{"<study>/<part>": markdown}`` for every ``<study>/<part>.json`` under
+    ``results_root`` (e.g. ``docs/results``): the text the README holds between
+    ``<!-- results:<study>/<part> -->`` and ``<!-- /results -->``; and each table alone
+    as ``"<study>/<part>#<slug>"`` (:func:`table_slug`), for a README that shows only some
+    of a big part's tables (the report shows them all). The tables are the study report's
+    own (:func:`~efb_pin.study.report.tables_from_results`)."""
+    out = {}
+    root = Path(results_root)
+    # a study's folder has its spec.json; others (docs/results/speed/: benchmark figures)
+    # hold no tables
+    for study in sorted(p for p in root.iterdir() if p.is_dir() and (p / "spec.json").exists()):
+        for part, tables in tables_from_results(study).items():
+            texts = [f"*{title}*\n\n{text}" for title, text, _ in tables]
+            out[f"{study.name}/{part}"] = "\n\n".join(texts)
+            for (title, _, _), text in zip(tables, texts):  # one table: <study>/<part>#<slug>
+                slug = table_slug(title)
+                key, n = f"{study.name}/{part}#{slug}", 2
+                while key in out:
+                    key, n = f"{study.name}/{part}#{slug}-{n}", n + 1
+                out[key] = text
+    return out
+
+
+def update_readme(readme: str, blocks: dict[str, str]) -> str:
+    """``readme`` with every marked block replaced by the table text of ``blocks``."""
+    for name, text in blocks.items():
+        start = README_MARK.format(name=name)
+        if start not in readme:
+            continue
+        head, rest = readme.split(start, 1)
+        if README_END not in rest:
+            raise ValueError(f"README block {start} has no {README_END}")
+        _, tail = rest.split(README_END, 1)
+        readme = f"{head}{start}\n{text}\n{README_END}{tail}"
+    return readme
 
 
 def documents(root: Path) -> list[Path]:

@@ -100,6 +100,7 @@ def test_teaching_set_table_pairs_the_sets_and_leaves_out_taught_characters():
 
 
 def test_novelty_is_the_mean_nearest_training_state_distance():
+    from efb_pin.evaluation.novelty import novelty
     from efb_pin.learning.dataset import Normalizer
     from efb_pin.state import arm_state
 
@@ -119,7 +120,7 @@ def test_novelty_is_the_mean_nearest_training_state_distance():
     n_state = arm_state(rec.follower).shape[1]
     norm = Normalizer(f_mean=rng.standard_normal(n_state), f_std=1 + rng.random(n_state),
                       l_mean=np.zeros(n_state), l_std=np.ones(n_state))
-    got = beyond.novelty(rec, demos, norm, stride=10)
+    got = novelty(rec, demos, norm, stride=10)
     z = (arm_state(rec.follower)[::10] - norm.f_mean) / norm.f_std
     ref = np.concatenate([(arm_state(d.follower)[::10] - norm.f_mean) / norm.f_std for d in demos])
     want = np.mean([min(np.linalg.norm(a - b) for b in ref) for a in z])

@@ -4,6 +4,12 @@ whole alphabet (with how far each character lies from the training data), and fa
 Each builder looks at a part's evaluations and draws only when the part holds that kind of
 study (P gains at three or more values; ten or more characters; pushes at the pen tip), so
 the paper's own study is unaffected.
+
+A study's table and its figures live together here (see :mod:`efb_pin.study`): they come
+from one selection of the part's evaluations and, for the alphabet, one set of paired
+effects. They are drawn with the kit of :mod:`.plots`, as the paper's figures are; the
+novelty of a character is the metric :func:`efb_pin.evaluation.novelty.novelty`, and
+:func:`novelty_by_char` computes it for a study's plan (it loads the plan's trainings).
 """
 
 from __future__ import annotations
@@ -13,26 +19,15 @@ from typing import Any
 
 import numpy as np
 
-from .figures import (
-    FONT,
-    INK_RGB,
-    REFERENCE_RGB,
-    _colour,
-    _figure,
-    _load_traces,
-    _note,
-    _ordered,
-    _row_canvas,
-    _panel_image,
-    _save,
-    _style,
-    _xy_ink,
-)
+from ..evaluation.metrics import markdown_table
+from ..evaluation.novelty import novelty
+from . import plots
+from .plots import FONT, INK_RGB, REFERENCE_RGB
 from .spec import _FAULT_DEFAULTS
 from .stats import paired_effect
 from .tasks import taught
 
-__all__ = ["extra_figures", "extra_tables", "novelty", "novelty_by_char"]
+__all__ = ["extra_figures", "extra_tables", "novelty_by_char"]
 
 _EXTRA_KEYS = ("law", "ki", "kd", *_FAULT_DEFAULTS)
 
@@ -48,23 +43,6 @@ def _mean(docs: list[dict], metric: str) -> float | None:
     return float(np.mean(vals)) if vals else None
 
 
-# ----------------------------------------------------------------------------- novelty
-
-
-def novelty(recording, train_demos, normalizer, stride: int = 10) -> float:
-    """How far a recording's states lie from the training data: the mean, over the
-    recording's network steps, of the distance from its follower state (18 channels,
-    z-scored with the lower layer's training statistics) to the nearest training state
-    (every network step of every training demonstration) [z-units]."""
-    from ..state import arm_state
-
-    z = normalizer.normalize_f(arm_state(recording.follower)[::stride])
-    ref = np.concatenate([normalizer.normalize_f(arm_state(d.follower)[::stride])
-                          for d in train_demos])
-    d2 = (np.sum(z**2, axis=1)[:, None] + np.sum(ref**2, axis=1)[None, :] - 2.0 * z @ ref.T)
-    return float(np.mean(np.sqrt(np.maximum(d2.min(axis=1), 0.0))))
-
-
 # ----------------------------------------------------------------------------- gain sweep
 
 
@@ -75,16 +53,16 @@ def _gain_sweep(name: str, docs: list[dict]):
         return None
     other = [d for d in docs if d["run"]["feedback"] and d["run"].get("law", "p") != "p"
              and not any(k in d["run"] for k in _FAULT_DEFAULTS)]
-    nets = _ordered(d["training"]["network"] for d in docs)
-    chars = _ordered(d["character"] for d in docs)
-    fig = _figure(3.2 * len(chars), 5.0)
+    nets = plots.ordered(d["training"]["network"] for d in docs)
+    chars = plots.ordered(d["character"] for d in docs)
+    fig = plots.figure(3.2 * len(chars), 5.0)
     axes = fig.subplots(2, len(chars), squeeze=False)
     info: dict = {"part": name, "gains": gains, "points": {}, "diverged": {}}
     for j, c in enumerate(chars):
         for i, (metric, ylabel) in enumerate((("iou_2mm", "IoU 2 mm [-]"),
                                               ("angular_mse", "angular MSE [rad²]"))):
             ax = axes[i][j]
-            _style(ax, "both")
+            plots.style(ax, "both")
             for n in nets:
                 xs, ys = [], []
                 for g in gains:
@@ -99,7 +77,7 @@ def _gain_sweep(name: str, docs: list[dict]):
                         xs.append(g)
                         ys.append(m)
                         info["points"][f"{n} '{c}' {metric} g={g:g}"] = m
-                ax.plot(xs, ys, marker="o", markersize=3, color=_colour(n, nets),
+                ax.plot(xs, ys, marker="o", markersize=3, color=plots.colour(n, nets),
                         label=f"{n.upper()} P")
                 for d in [d for d in other if d["character"] == c and d["training"]["network"] == n]:
                     m = _mean([d], metric)
@@ -109,7 +87,7 @@ def _gain_sweep(name: str, docs: list[dict]):
                     lab = f"{d['run']['law'].upper()} ki={d['run']['ki']:g}" + (
                         f" kd={d['run']['kd']:g}" if d["run"]["law"] == "pid" else "")
                     ax.plot([d["run"]["gain"]], [m], marker=mk, linestyle="none",
-                            color=_colour(n, nets), markerfacecolor="white",
+                            color=plots.colour(n, nets), markerfacecolor="white",
                             label=f"{n.upper()} {lab}")
                     info["points"][f"{n} '{c}' {metric} {lab} kp={d['run']['gain']:g}"] = m
             if i == 0:
@@ -136,9 +114,9 @@ def _alphabet(name: str, docs: list[dict], store: Path | None, novelty_of: dict)
 
     ``novelty_of``: character -> novelty, or teaching set -> (character -> novelty)."""
     plain = [d for d in docs if _plain(d["run"])]
-    if len(_ordered(d["character"] for d in plain)) < 10:
+    if len(plots.ordered(d["character"] for d in plain)) < 10:
         return [], []
-    sets = _ordered(taught(d["training"]) for d in plain)
+    sets = plots.ordered(taught(d["training"]) for d in plain)
     if novelty_of and not all(isinstance(v, dict) for v in novelty_of.values()):
         novelty_of = {sets[0]: novelty_of}  # the older layout: the first set's
     tables, figs = [], []
@@ -163,7 +141,7 @@ def _teaching_rows(plain: list[dict], sets: list[str]):
     each wider set's paired gain over the first (same training seed number, recording and
     trial seeds; the networks differ, so this pairs the trial conditions, not the weights)."""
     taught_chars = {c for ts in sets for c in ts.split("+")}
-    chars = [c for c in _ordered(d["character"] for d in plain) if c not in taught_chars]
+    chars = [c for c in plots.ordered(d["character"] for d in plain) if c not in taught_chars]
     out = []
     for c in chars:
         cell = {}
@@ -188,7 +166,7 @@ def _teaching_table(name: str, rows: list, sets: list[str]):
     head = ["char"] + [f"IoU 2 mm taught {ts}: w/o → w/" for ts in sets]
     for ts in sets[1:]:
         head += [f"gain of {ts} w/o [95 % CI]", f"gain of {ts} w/ [95 % CI]"]
-    md = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    body = []
     csv_rows = [["character"] + [f"iou_2mm_{ts}_{'with' if fb else 'without'}"
                                  for ts in sets for fb in (False, True)]
                 + [f"gain_{ts}_{'with' if fb else 'without'}_{q}" for ts in sets[1:]
@@ -210,7 +188,7 @@ def _teaching_table(name: str, rows: list, sets: list[str]):
                             f"{e['mean']:+.3f} [{e['ci95'][0]:+.3f}, {e['ci95'][1]:+.3f}] "
                             f"({e['helped']} of {e['pairs']})")
                 crow += [e["mean"], *e["ci95"], e["helped"], e["pairs"]]
-        md.append("| " + " | ".join(line) + " |")
+        body.append(line)
         csv_rows.append(crow)
     means = ["**mean**"] + [
         f"**{np.mean(mean_rows[ts][False]):.3f} → {np.mean(mean_rows[ts][True]):.3f}**"
@@ -221,15 +199,16 @@ def _teaching_table(name: str, rows: list, sets: list[str]):
             better = sum(v > 0 for v in vals)
             means.append(f"**{np.mean(vals):+.3f}** (higher on {better} of {len(vals)})"
                          if vals else "—")
-    md.append("| " + " | ".join(means) + " |")
+    body.append(means)
     return (f"{name}: what the wider teaching set buys on the {len(rows)} characters none of "
-            f"the sets was taught (IoU 2 mm, pooled over seeds and trials)", "\n".join(md), csv_rows)
+            f"the sets was taught (IoU 2 mm, pooled over seeds and trials)",
+            markdown_table(head, body), csv_rows)
 
 
 def _teaching_figure(name: str, rows: list, sets: list[str]):
-    fig = _figure(max(6.0, 0.22 * len(rows) + 1.5), 3.4)
+    fig = plots.figure(max(6.0, 0.22 * len(rows) + 1.5), 3.4)
     ax = fig.add_subplot()
-    _style(ax)
+    plots.style(ax)
     order = sorted(rows, key=lambda r: _mean(r[1][(sets[0], True)], "iou_2mm") or 0.0)
     xs = np.arange(len(order))
     width = 0.8 / (2 * len(sets))
@@ -254,7 +233,7 @@ def _teaching_figure(name: str, rows: list, sets: list[str]):
 def _alphabet_one(name: str, fname: str, plain: list[dict], store: Path | None,
                   novelty_of: dict, taught_chars: tuple[str, ...] = ()):
     """The table and figures of one teaching set of an alphabet part, and its effects."""
-    chars = _ordered(d["character"] for d in plain)
+    chars = plots.ordered(d["character"] for d in plain)
     without = [d for d in plain if _is_run(d["run"], False)]
     with_ = [d for d in plain if _is_run(d["run"], True)]
     rows, effects = [], {}
@@ -272,9 +251,10 @@ def _alphabet_one(name: str, fname: str, plain: list[dict], store: Path | None,
     def f(v, fmt):
         return "—" if v is None else fmt.format(v)
 
-    md = ["| char | IoU 2 mm w/o → w/ | IoU 4 mm w/o → w/ | distance [mm] w/o → w/ | "
-          "angular MSE w/o → w/ | ΔIoU 2 mm [95 % CI] | helped | Δangular MSE | novelty [z] |",
-          "|---|---|---|---|---|---|---|---|---|"]
+    head = ["char", "IoU 2 mm w/o → w/", "IoU 4 mm w/o → w/", "distance [mm] w/o → w/",
+            "angular MSE w/o → w/", "ΔIoU 2 mm [95 % CI]", "helped", "Δangular MSE",
+            "novelty [z]"]
+    body = []
     csv_rows = [["character", "iou_2mm_without", "iou_2mm_with", "iou_4mm_without", "iou_4mm_with",
                  "distance_mm_without", "distance_mm_with", "angular_mse_without",
                  "angular_mse_with", "d_iou_2mm", "ci_lo", "ci_hi", "helped", "pairs",
@@ -282,14 +262,16 @@ def _alphabet_one(name: str, fname: str, plain: list[dict], store: Path | None,
     for (c, i0, i1, j0, j1, d0, d1, a0, a1, e, ea, nov) in rows:
         ci = ("—" if e["mean"] is None else
               f"{e['mean']:+.3f} [{e['ci95'][0]:+.3f}, {e['ci95'][1]:+.3f}]")
-        md.append(f"| {c} | {f(i0, '{:.3f}')} → {f(i1, '{:.3f}')} | {f(j0, '{:.3f}')} → "
-                  f"{f(j1, '{:.3f}')} | {f(d0, '{:.2f}')} → {f(d1, '{:.2f}')} | "
-                  f"{f(a0, '{:.2e}')} → {f(a1, '{:.2e}')} | {ci} | {e['helped']} of {e['pairs']} | "
-                  f"{f(ea['mean'], '{:+.2e}')} | {f(nov, '{:.2f}')} |")
+        body.append([c, f"{f(i0, '{:.3f}')} → {f(i1, '{:.3f}')}",
+                     f"{f(j0, '{:.3f}')} → {f(j1, '{:.3f}')}",
+                     f"{f(d0, '{:.2f}')} → {f(d1, '{:.2f}')}",
+                     f"{f(a0, '{:.2e}')} → {f(a1, '{:.2e}')}", ci,
+                     f"{e['helped']} of {e['pairs']}", f(ea["mean"], "{:+.2e}"),
+                     f(nov, "{:.2f}")])
         csv_rows.append([c, i0, i1, j0, j1, d0, d1, a0, a1, e["mean"], e["ci95"][0], e["ci95"][1],
                          e["helped"], e["pairs"], ea["mean"], nov])
     tables = [(f"{name}: every character, without → with feedback (pooled over seeds and trials)",
-               "\n".join(md), csv_rows)]
+               markdown_table(head, body), csv_rows)]
     figs = []
     if store is None:
         return tables, figs, effects
@@ -297,7 +279,7 @@ def _alphabet_one(name: str, fname: str, plain: list[dict], store: Path | None,
     # the drawings: each character's first seed, without and with feedback
     cols = 6
     nrow = int(np.ceil(len(chars) / cols))
-    fig = _figure(1.0 + 2.0 * cols, 0.4 + 1.1 * nrow)
+    fig = plots.figure(1.0 + 2.0 * cols, 0.4 + 1.1 * nrow)
     axes = fig.subplots(nrow, 2 * cols, squeeze=False)
     for ax in axes.flat:
         ax.set_axis_off()
@@ -311,17 +293,17 @@ def _alphabet_one(name: str, fname: str, plain: list[dict], store: Path | None,
             pick.append(cand[0] if cand else None)
         loaded = []
         for d in pick:
-            arrays, _ = _load_traces(store, d) if d else (None, "")
-            loaded.append((d, _xy_ink(arrays, "upper_") if arrays else None,
-                           _xy_ink(arrays, "") if arrays else None))
+            arrays, _ = plots.load_traces(store, d) if d else (None, "")
+            loaded.append((d, plots.xy_ink(arrays, "upper_") if arrays else None,
+                           plots.xy_ink(arrays, "") if arrays else None))
         good = [x for x in loaded if x[1] is not None and x[2] is not None]
-        canvas = _row_canvas([x[1] for x in good], [x[2] for x in good])[0] if good else None
+        canvas = plots.row_canvas([x[1] for x in good], [x[2] for x in good])[0] if good else None
         for k, (d, ref, out) in enumerate(loaded):
             ax = axes[r][2 * col + k]
             if canvas is None or ref is None or out is None:
-                _note(ax, "—")
+                plots.note(ax, "—")
                 continue
-            ax.imshow(_panel_image(canvas, ref, out), interpolation="antialiased")
+            ax.imshow(plots.panel_image(canvas, ref, out), interpolation="antialiased")
             ax.set_axis_off()
             v = d["trials"][0].get("iou_2mm")
             ax.set_title(f"'{c}' {'w/' if k else 'w/o'} {'' if v is None else f'{v:.2f}'}",
@@ -331,9 +313,9 @@ def _alphabet_one(name: str, fname: str, plain: list[dict], store: Path | None,
 
     # the feedback effect, sorted
     order = sorted((c for c in chars if effects[c]["mean"] is not None), key=lambda c: effects[c]["mean"])
-    fig = _figure(max(6.0, 0.22 * len(order) + 1.5), 3.2)
+    fig = plots.figure(max(6.0, 0.22 * len(order) + 1.5), 3.2)
     ax = fig.add_subplot()
-    _style(ax)
+    plots.style(ax)
     m = np.array([effects[c]["mean"] for c in order])
     lo = np.array([effects[c]["ci95"][0] for c in order])
     hi = np.array([effects[c]["ci95"][1] for c in order])
@@ -350,11 +332,11 @@ def _alphabet_one(name: str, fname: str, plain: list[dict], store: Path | None,
     pts = [(novelty_of[c], effects[c]["mean"], _mean([d for d in without if d["character"] == c], "iou_2mm"), c)
            for c in chars if novelty_of.get(c) is not None and effects[c]["mean"] is not None]
     if pts:
-        fig = _figure(8.0, 3.2)
+        fig = plots.figure(8.0, 3.2)
         axs = fig.subplots(1, 2)
         for ax, (k, ylabel) in zip(axs, ((2, "IoU 2 mm without feedback"),
                                          (1, "ΔIoU 2 mm (with − without)"))):
-            _style(ax, "both")
+            plots.style(ax, "both")
             xs = np.array([p[0] for p in pts])
             ys = np.array([p[k] for p in pts], dtype=float)
             ax.scatter(xs, ys, s=12, color=INK_RGB)
@@ -386,10 +368,10 @@ def _pushes(name: str, docs: list[dict], store: Path):
         return None
     force = max(d["run"]["push_force"] for d in pushed)
     pushed = [d for d in pushed if d["run"]["push_force"] == force]
-    nets = _ordered(d["training"]["network"] for d in pushed)
-    chars = _ordered(d["character"] for d in pushed)
+    nets = plots.ordered(d["training"]["network"] for d in pushed)
+    chars = plots.ordered(d["character"] for d in pushed)
     c = "4" if "4" in chars else chars[0]
-    fig = _figure(2.4 * 2 * len(nets) + 0.6, 2.8)
+    fig = plots.figure(2.4 * 2 * len(nets) + 0.6, 2.8)
     axes = fig.subplots(1, 2 * len(nets), squeeze=False)[0]
     info: dict = {"force": force, "character": c, "panels": []}
     for i, n in enumerate(nets):
@@ -398,14 +380,14 @@ def _pushes(name: str, docs: list[dict], store: Path):
             cand = sorted((d for d in pushed if d["training"]["network"] == n and d["character"] == c
                            and d["run"]["feedback"] == fb),
                           key=lambda d: (d["training"]["seed"], d["recording"]))
-            arrays = _load_traces(store, cand[0])[0] if cand else None
-            ref = _xy_ink(arrays, "upper_") if arrays else None
-            out = _xy_ink(arrays, "") if arrays else None
+            arrays = plots.load_traces(store, cand[0])[0] if cand else None
+            ref = plots.xy_ink(arrays, "upper_") if arrays else None
+            out = plots.xy_ink(arrays, "") if arrays else None
             if ref is None or out is None:
-                _note(ax, "—")
+                plots.note(ax, "—")
                 continue
-            canvas = _row_canvas([ref], [out])[0]
-            ax.imshow(_panel_image(canvas, ref, out), interpolation="antialiased")
+            canvas = plots.row_canvas([ref], [out])[0]
+            ax.imshow(plots.panel_image(canvas, ref, out), interpolation="antialiased")
             ax.set_axis_off()
             t = cand[0]["trials"][0]
             rec = t.get("recovery_s")
@@ -427,8 +409,8 @@ def _recovery_table(name: str, docs: list[dict]):
     for d in pushed:
         k = (d["training"]["network"], d["character"], d["run"]["push_force"], d["run"]["feedback"])
         groups.setdefault(k, []).append(d)
-    md = ["| network | char | push | feedback | back within 1 mm after [ms] | never back |",
-          "|---|---|---|---|---|---|"]
+    head = ["network", "char", "push", "feedback", "back within 1 mm after [ms]", "never back"]
+    body = []
     rows = [["network", "character", "push_N", "feedback", "recovery_ms_mean", "recovery_ms_std",
              "n_never", "n"]]
     for (n, c, f, fb), ds in sorted(groups.items(), key=lambda kv: (kv[0][0] != "mlp", *kv[0][1:])):
@@ -436,10 +418,10 @@ def _recovery_table(name: str, docs: list[dict]):
         ok = [1000 * v for v in vals if v is not None]
         never = sum(v is None for v in vals)
         cell = "—" if not ok else f"{np.mean(ok):.0f} ± {np.std(ok):.0f}"
-        md.append(f"| {n} | {c} | {f:g} N | {'w/' if fb else 'w/o'} | {cell} | {never} of {len(vals)} |")
+        body.append([n, c, f"{f:g} N", "w/" if fb else "w/o", cell, f"{never} of {len(vals)}"])
         rows.append([n, c, f, fb, np.mean(ok) if ok else None, np.std(ok) if ok else None,
                      never, len(vals)])
-    return (f"{name}: recovery after a push", "\n".join(md), rows)
+    return (f"{name}: recovery after a push", markdown_table(head, body), rows)
 
 
 # ----------------------------------------------------------------------------- entry
@@ -467,7 +449,7 @@ def extra_figures(parts: dict[str, list[dict]], store: Path, fig_dir: Path,
         if p:
             built.append((f"{name}_push", *p))
         for fname, fig, _info in built:
-            figures += [q for q in _save(fig, fig_dir, fname) if q.suffix == ".png"]
+            figures += [q for q in plots.save(fig, fig_dir, fname) if q.suffix == ".png"]
     return figures
 
 
@@ -481,7 +463,7 @@ def novelty_by_char(plan) -> dict:
     from ..learning.checkpoint import load_lower_layer
 
     for name, evs in plan.parts.items():
-        chars = _ordered(ev.record.char for ev in evs)
+        chars = plots.ordered(ev.record.char for ev in evs)
         if len(chars) < 10 or not evs:
             continue
         by_set: dict = {}

@@ -1,4 +1,4 @@
-"""The study's figures, in the paper's style: PNG and SVG, matplotlib (Agg, no pyplot).
+"""The paper's figures of a study: PNG and SVG, drawn with the kit of :mod:`.plots`.
 
 :func:`write_figures` draws, from the evaluation documents of a study's parts (and the
 traces and training histories beside them in the store):
@@ -24,24 +24,15 @@ data at all is still written, holding the note. Every file is written atomically
 
 from __future__ import annotations
 
-import json
 import math
-import re
-import zipfile
 from pathlib import Path
 from typing import Any, Iterable
 
 import numpy as np
 
-from .._io import atomic_path
 from ..errors import InvalidInput
-from ..evaluation import (
-    DEFAULT_PEN_WIDTH,
-    REFERENCE_BGR,
-    Canvas,
-    ink_polylines,
-    rasterize,
-)
+from . import plots
+from .plots import FONT, INK_RGB, REFERENCE_RGB
 from .tasks import taught
 
 __all__ = [
@@ -113,17 +104,7 @@ FEEDBACK_LABEL = {False: "w/o feedback", True: "w/ feedback"}
 DT = 0.002  # trace sample period [s]
 TRACE_JOINTS = ((0, "J1"), (1, "J2"), (2, "J4"))  # columns of theta (J1 J2 J4 J5 J6 J7)
 
-# Colours (matplotlib RGB): the upper layer in the evaluation images' light red, ink black.
-REFERENCE_RGB = tuple(c / 255 for c in REFERENCE_BGR[::-1])
-INK_RGB = (0.0, 0.0, 0.0)
-TRACE_REFERENCE = "#f08080"
-NETWORK_COLOURS = {"mlp": "#2c6fbb", "lstm": "#d9822b"}
-OTHER_COLOURS = ("#4d9a4d", "#8e5ea2", "#8c6d31", "#666666")
-
-FONT = 9
-DPI = 150
-_SAFE_NAME = re.compile(r"[0-9A-Za-z][0-9A-Za-z_.-]{0,200}")
-_MAX_PANEL_PX = 700  # longest side of a rasterised drawing panel [px]
+TRACE_REFERENCE = "#f08080"  # the upper layer's joint traces: the drawings' light red
 
 
 class FigureList(list):
@@ -189,15 +170,6 @@ def _finite(v: Any) -> float | None:
     return f if math.isfinite(f) else None
 
 
-def _ordered(values: Iterable[str], preferred: tuple[str, ...] = ()) -> list[str]:
-    """Distinct values: the preferred ones first (in that order), then by first appearance."""
-    seen: list[str] = []
-    for v in values:
-        if v not in seen:
-            seen.append(v)
-    return [v for v in preferred if v in seen] + [v for v in seen if v not in preferred]
-
-
 def _pick_part(parts: dict[str, list[dict]]) -> tuple[str | None, list[dict]]:
     if not isinstance(parts, dict) or not parts:
         return None, []
@@ -218,7 +190,7 @@ def _setup(doc: dict) -> tuple[str, str, str]:
 def _primary_setup(docs: list[dict]) -> tuple[str, str] | None:
     """The (content, training timing, teaching set) the comparison figures use (the
     paper's content and timing first, then the first teaching set the part lists)."""
-    setups = _ordered(_setup(d) for d in docs if _feedback_of(d) is not None)
+    setups = plots.ordered(_setup(d) for d in docs if _feedback_of(d) is not None)
     if not setups:
         return None
     return min(setups, key=lambda s: (s[0] != PREFERRED_CONTENT, s[1] != PREFERRED_TIMING,
@@ -235,8 +207,8 @@ def _comparison_docs(parts: dict[str, list[dict]]) -> tuple[str | None, tuple | 
 
 
 def _axes_of(docs: list[dict]) -> tuple[list[str], list[str]]:
-    nets = _ordered((str(_training(d).get("network", "?")) for d in docs), NETWORK_ORDER)
-    chars = _ordered(str(d.get("character", "?")) for d in docs)
+    nets = plots.ordered((str(_training(d).get("network", "?")) for d in docs), NETWORK_ORDER)
+    chars = plots.ordered(str(d.get("character", "?")) for d in docs)
     return nets, chars
 
 
@@ -258,39 +230,7 @@ def select_drawings(parts: dict[str, list[dict]]) -> dict[tuple[str, str, bool],
     return {k: v[1] for k, v in best.items()}
 
 
-# ----------------------------------------------------------------------------- store
-
-
-def _load_traces(store: Path, doc: dict) -> tuple[dict | None, str]:
-    """The first trial's traces of ``doc`` (``None`` and why when they cannot be read)."""
-    key = str(doc.get("key", ""))
-    if not _SAFE_NAME.fullmatch(key):
-        return None, "no valid key"
-    path = Path(store) / "eval" / f"{key}.npz"
-    if not path.is_file():
-        return None, "traces missing"
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            arrays = {k: np.asarray(z[k]) for k in z.files}
-    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
-        return None, f"traces unreadable ({type(exc).__name__})"
-    return arrays, ""
-
-
-def _xy_ink(arrays: dict, prefix: str) -> list[np.ndarray] | None:
-    """Ink polylines of ``<prefix>pen_xy`` / ``<prefix>ink`` (non-finite samples cut strokes)."""
-    xy, ink = arrays.get(prefix + "pen_xy"), arrays.get(prefix + "ink")
-    if xy is None or ink is None:
-        return None
-    xy = np.asarray(xy, dtype=np.float64)
-    ink = np.asarray(ink)
-    if xy.ndim != 2 or xy.shape[1] != 2 or ink.shape != (xy.shape[0],):
-        return None
-    ok = np.all(np.isfinite(xy), axis=1)
-    try:
-        return ink_polylines(np.where(ok[:, None], xy, 0.0), ink.astype(bool) & ok)
-    except InvalidInput:
-        return None
+# ----------------------------------------------------------------------------- traces of one trial
 
 
 def _theta(arrays: dict | None, name: str) -> np.ndarray | None:
@@ -305,77 +245,11 @@ def _theta(arrays: dict | None, name: str) -> np.ndarray | None:
     return th
 
 
-def _history(store: Path, training: dict) -> tuple[dict | None, str]:
-    key = str(training.get("key", ""))
-    if not _SAFE_NAME.fullmatch(key):
-        return None, "no valid training key"
-    path = Path(store) / key / "history.json"
-    try:
-        h = json.loads(path.read_text())
-    except FileNotFoundError:
-        return None, "history.json missing"
-    except (OSError, ValueError) as exc:
-        return None, f"history.json unreadable ({type(exc).__name__})"
-    if not isinstance(h, dict):
-        return None, "history.json is not an object"
-    return h, ""
-
-
-# ----------------------------------------------------------------------------- matplotlib
-
-
-def _figure(width: float, height: float):
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(width, height), facecolor="white", layout="constrained")
-    FigureCanvasAgg(fig)
-    return fig
-
-
-def _style(ax, grid: str | None = "y") -> None:
-    ax.set_facecolor("white")
-    for side in ("top", "right"):
-        ax.spines[side].set_visible(False)
-    ax.tick_params(which="both", labelsize=FONT - 1)
-    if grid:
-        ax.grid(True, axis=grid, color="#dddddd", linewidth=0.6)
-        ax.set_axisbelow(True)
-
-
-def _note(ax, text: str) -> None:
-    """An empty panel that says why it is empty."""
-    ax.set_axis_off()
-    ax.text(0.5, 0.5, text, transform=ax.transAxes, ha="center", va="center",
-            fontsize=FONT, color="#777777", wrap=True)
-
-
-def _save(fig, out_dir: Path, name: str) -> list[Path]:
-    paths = []
-    for fmt in ("png", "svg"):
-        path = out_dir / f"{name}.{fmt}"
-        kw = {"metadata": {"Date": None}} if fmt == "svg" else {}
-        with atomic_path(path, overwrite=True) as tmp:
-            fig.savefig(tmp, format=fmt, dpi=DPI, facecolor="white", **kw)
-        paths.append(path)
-    return paths
-
-
-def _empty_figure(text: str):
-    fig = _figure(6.0, 2.0)
-    _note(fig.add_subplot(), text)
-    return fig
+# ----------------------------------------------------------------------------- labels
 
 
 def _net_label(net: str) -> str:
     return net.upper()
-
-
-def _colour(net: str, nets: list[str]) -> str:
-    if net in NETWORK_COLOURS:
-        return NETWORK_COLOURS[net]
-    others = [n for n in nets if n not in NETWORK_COLOURS]
-    return OTHER_COLOURS[others.index(net) % len(OTHER_COLOURS)] if net in others else "#666666"
 
 
 def _setup_label(part: str | None, setup: tuple | None) -> str:
@@ -387,38 +261,6 @@ def _setup_label(part: str | None, setup: tuple | None) -> str:
 
 
 # ----------------------------------------------------------------------------- drawings
-
-
-def _row_canvas(refs: list[list[np.ndarray]], outs: list[list[np.ndarray]]):
-    """One canvas for a row: around its references, widened to its inks within limits."""
-    ref_pts = [p for d in refs for p in d if len(p)]
-    out_pts = [p for d in outs for p in d if len(p)]
-    if not ref_pts and not out_pts:
-        return None, None
-    base = np.concatenate(ref_pts or out_pts)
-    lo, hi = base.min(axis=0), base.max(axis=0)
-    centre = (lo + hi) / 2
-    size = float(max(np.max(hi - lo), 0.01))
-    margin = max(0.004, 0.12 * size)
-    lo_v, hi_v = lo - margin, hi + margin
-    if out_pts:  # show stray ink, but not further than half the character's size away
-        allp = np.concatenate(out_pts)
-        reach = max(0.01, 0.5 * size)
-        lo_v = np.minimum(lo_v, np.maximum(allp.min(axis=0) - margin, lo - reach))
-        hi_v = np.maximum(hi_v, np.minimum(allp.max(axis=0) + margin, hi + reach))
-    ppm = min(4000.0, _MAX_PANEL_PX / float(np.max(hi_v - lo_v)))
-    canvas = Canvas(float(lo_v[0]), float(hi_v[0]), float(lo_v[1]), float(hi_v[1]), ppm)
-    return canvas, centre
-
-
-def _panel_image(canvas: Canvas, ref, out) -> np.ndarray:
-    img = np.ones(canvas.shape + (3,), dtype=np.float32)
-    pen = max(DEFAULT_PEN_WIDTH, 1.0 / canvas.px_per_m)
-    if ref:
-        img[rasterize(ref, canvas, pen)] = REFERENCE_RGB
-    if out:
-        img[rasterize(out, canvas, pen)] = INK_RGB
-    return img
 
 
 def _drawings(parts: dict, store: Path) -> tuple[Any, dict]:
@@ -433,26 +275,26 @@ def _drawings(parts: dict, store: Path) -> tuple[Any, dict]:
                   "panels": 0, "drawn": [], "missing": []}
     if not sel:
         info["note"] = "no evaluation without / with feedback"
-        return _empty_figure("Drawings: no evaluation without / with feedback to draw"), info
+        return plots.empty_figure("Drawings: no evaluation without / with feedback to draw"), info
 
     # load everything first: each row shares one canvas
     loaded: dict = {}
     for key, doc in sel.items():
-        arrays, why = _load_traces(store, doc)
-        ref = _xy_ink(arrays, "upper_") if arrays is not None else None
-        out = _xy_ink(arrays, "") if arrays is not None else None
+        arrays, why = plots.load_traces(store, doc)
+        ref = plots.xy_ink(arrays, "upper_") if arrays is not None else None
+        out = plots.xy_ink(arrays, "") if arrays is not None else None
         if arrays is not None and (ref is None or out is None):
             why = "traces incomplete"
         loaded[key] = (doc, ref, out, why)
 
     ncol, nrow = len(columns), len(chars)
-    fig = _figure(1.0 + 2.1 * ncol, 0.6 + 2.1 * nrow)
+    fig = plots.figure(1.0 + 2.1 * ncol, 0.6 + 2.1 * nrow)
     axes = fig.subplots(nrow, ncol, squeeze=False)
     for i, c in enumerate(chars):
         row = [loaded.get((n, c, fb)) for n, fb in columns]
         good = [r for r in row if r is not None and r[1] is not None and r[2] is not None]
         try:
-            canvas, centre = _row_canvas([r[1] for r in good], [r[2] for r in good])
+            canvas, centre = plots.row_canvas([r[1] for r in good], [r[2] for r in good])
         except InvalidInput:
             canvas, centre = None, None
         for j, (n, fb) in enumerate(columns):
@@ -463,22 +305,22 @@ def _drawings(parts: dict, store: Path) -> tuple[Any, dict]:
             entry = loaded.get((n, c, fb))
             if entry is None:
                 info["missing"].append({"panel": label, "why": "no evaluation"})
-                _note(ax, "no evaluation")
+                plots.note(ax, "no evaluation")
                 continue
             doc, ref, out, why = entry
             if ref is None or out is None or canvas is None:
                 why = why or "no ink to draw"
                 info["missing"].append({"panel": label, "why": why})
-                _note(ax, why)
+                plots.note(ax, why)
                 continue
-            img = _panel_image(canvas, ref, out)
+            img = plots.panel_image(canvas, ref, out)
             ext = 1000.0 * np.array([canvas.x_min - centre[0], canvas.x_min - centre[0]
                                      + canvas.shape[1] / canvas.px_per_m,
                                      canvas.y_max - centre[1] - canvas.shape[0] / canvas.px_per_m,
                                      canvas.y_max - centre[1]])
             ax.imshow(img, extent=tuple(ext), origin="upper", interpolation="antialiased")
             ax.set_aspect("equal")
-            _style(ax, grid=None)
+            plots.style(ax, grid=None)
             for side in ("top", "right"):
                 ax.spines[side].set_visible(True)
             for s in ax.spines.values():
@@ -522,12 +364,12 @@ def _bars(parts: dict, metric: str, ylabel: str) -> tuple[Any, dict]:
                   "bars": {}}
     if not values:
         info["note"] = f"no finite {metric}"
-        return _empty_figure(f"{ylabel}: no trials with a finite value"), info
+        return plots.empty_figure(f"{ylabel}: no trials with a finite value"), info
 
     series = [(n, fb) for n in nets for fb in (False, True)]
-    fig = _figure(max(4.5, 1.2 + 0.55 * len(series) * len(chars)), 3.4)
+    fig = plots.figure(max(4.5, 1.2 + 0.55 * len(series) * len(chars)), 3.4)
     ax = fig.add_subplot()
-    _style(ax)
+    plots.style(ax)
     width = 0.8 / len(series)
     x0 = np.arange(len(chars))
     for s, (n, fb) in enumerate(series):
@@ -543,7 +385,7 @@ def _bars(parts: dict, metric: str, ylabel: str) -> tuple[Any, dict]:
                 "mean": means[-1], "std": stds[-1], "n": len(vals)}
         if not xs:
             continue
-        colour = _colour(n, nets)
+        colour = plots.colour(n, nets)
         ax.bar(xs, means, width * 0.92, yerr=stds, capsize=3,
                color=colour if fb else "white", edgecolor=colour, linewidth=1.2,
                hatch=None if fb else "///", error_kw={"elinewidth": 0.9, "ecolor": "#333333"},
@@ -575,11 +417,11 @@ def _iou_vs_pen(parts: dict) -> tuple[Any, dict]:
     info: dict = {"part": part, "lines": {}}
     if not curves:
         info["note"] = "no IoU by pen width in the documents"
-        return _empty_figure("IoU against pen width: no data"), info
-    fig = _figure(max(4.0, 2.6 * len(chars)), 3.0)
+        return plots.empty_figure("IoU against pen width: no data"), info
+    fig = plots.figure(max(4.0, 2.6 * len(chars)), 3.0)
     axes = fig.subplots(1, len(chars), sharey=True, squeeze=False)[0]
     for ax, c in zip(axes, chars):
-        _style(ax, "both")
+        plots.style(ax, "both")
         for n in nets:
             for fb in (False, True):
                 pts = curves.get((n, c, fb))
@@ -588,7 +430,7 @@ def _iou_vs_pen(parts: dict) -> tuple[Any, dict]:
                 ws = sorted(pts)
                 ys = [float(np.mean(pts[w])) for w in ws]
                 info["lines"][f"{_net_label(n)} {FEEDBACK_LABEL[fb]} '{c}'"] = dict(zip(ws, ys))
-                ax.plot(ws, ys, color=_colour(n, nets), linestyle="-" if fb else "--",
+                ax.plot(ws, ys, color=plots.colour(n, nets), linestyle="-" if fb else "--",
                         marker="o", markersize=3, label=f"{_net_label(n)} {FEEDBACK_LABEL[fb]}")
         ax.set_title(f"'{c}'", fontsize=FONT)
         ax.set_xlabel("pen width [mm]", fontsize=FONT)
@@ -611,16 +453,16 @@ def _joint_traces(parts: dict, store: Path) -> tuple[Any, dict]:
     info: dict = {"network": None, "character": None, "columns": [], "missing": []}
     if not pairs:
         info["note"] = "no evaluation without / with feedback"
-        return _empty_figure("Joint traces: no evaluation without / with feedback"), info
+        return plots.empty_figure("Joint traces: no evaluation without / with feedback"), info
     net, char = ("mlp", "4") if ("mlp", "4") in pairs else pairs[0]
     info.update(network=net, character=char)
 
-    fig = _figure(8.0, 6.0)
+    fig = plots.figure(8.0, 6.0)
     axes = fig.subplots(len(TRACE_JOINTS), 2, squeeze=False, sharey="row")
     sub = []
     for j, fb in enumerate((False, True)):
         doc = sel.get((net, char, fb))
-        arrays, why = (None, "no evaluation") if doc is None else _load_traces(store, doc)
+        arrays, why = (None, "no evaluation") if doc is None else plots.load_traces(store, doc)
         th, up = _theta(arrays, "theta"), _theta(arrays, "upper_theta")
         if arrays is not None and (th is None or up is None):
             why = "joint traces incomplete"
@@ -628,7 +470,7 @@ def _joint_traces(parts: dict, store: Path) -> tuple[Any, dict]:
         if th is None or up is None:
             info["missing"].append({"column": FEEDBACK_LABEL[fb], "why": why})
             for i in range(len(TRACE_JOINTS)):
-                _note(axes[i][j], why if i == 0 else "")
+                plots.note(axes[i][j], why if i == 0 else "")
             continue
         info["columns"].append(FEEDBACK_LABEL[fb])
         if doc is not None:
@@ -636,7 +478,7 @@ def _joint_traces(parts: dict, store: Path) -> tuple[Any, dict]:
             sub.append((FEEDBACK_LABEL[fb], seeds[0]))
         for i, (col, name) in enumerate(TRACE_JOINTS):
             ax = axes[i][j]
-            _style(ax, grid="both")
+            plots.style(ax, grid="both")
             ax.plot(np.arange(len(up)) * DT, up[:, col], color=TRACE_REFERENCE, linewidth=2.4,
                     label="upper layer")
             ax.plot(np.arange(len(th)) * DT, th[:, col], color="black", linewidth=0.9,
@@ -680,7 +522,7 @@ def _loss_curves(parts: dict, store: Path) -> tuple[Any, dict]:
     info: dict = {"lines": [], "missing": []}
     curves = []
     for key, t in order:
-        h, why = _history(store, t)
+        h, why = plots.load_history(store, t)
         label = (f"{_net_label(str(t.get('network', '?')))} / {t.get('content', '?')} / "
                  f"{t.get('timing', '?')} / seed {t.get('seed', '?')}")
         if h is None:
@@ -702,9 +544,9 @@ def _loss_curves(parts: dict, store: Path) -> tuple[Any, dict]:
         info["lines"].append(label)
     if not curves:
         info["note"] = "no training history"
-        return _empty_figure("Loss curves: no training history found"), info
+        return plots.empty_figure("Loss curves: no training history found"), info
 
-    fig = _figure(9.0, 3.6 + 0.17 * ((len(curves) + 2) // 3))
+    fig = plots.figure(9.0, 3.6 + 0.17 * ((len(curves) + 2) // 3))
     axes = fig.subplots(1, 2, sharey=True)
     import matplotlib as mpl
     from matplotlib.ticker import MaxNLocator
@@ -722,7 +564,7 @@ def _loss_curves(parts: dict, store: Path) -> tuple[Any, dict]:
                                 linewidth=1.1, label=label)
         handles.append(ln)
     for ax, title in zip(axes, ("training loss (with input noise)", "validation loss")):
-        _style(ax, grid="both")
+        plots.style(ax, grid="both")
         ax.set_yscale("log")
         ax.set_xlabel("epoch", fontsize=FONT)
         ax.xaxis.set_major_locator(MaxNLocator(integer=True))
@@ -772,7 +614,7 @@ def write_figures(out_dir: Path, parts: dict[str, list[dict]], store: Path) -> l
             fig, info = builders[name]()
         except Exception as exc:  # noqa: BLE001 - a figure must never stop the report
             info = {"error": f"{type(exc).__name__}: {exc}"}
-            fig = _empty_figure(f"{name}: could not be drawn ({type(exc).__name__}: {exc})")
+            fig = plots.empty_figure(f"{name}: could not be drawn ({type(exc).__name__}: {exc})")
         result.info[name] = info
-        result.extend(_save(fig, out, name))
+        result.extend(plots.save(fig, out, name))
     return result

@@ -9,7 +9,9 @@
     report.html             one self-contained page of all of it
 
 Tables are made from the ``results/*.json`` files alone (:func:`tables_from_results`), so
-the README's tables can be regenerated from committed files and checked against them.
+the README's tables can be regenerated from committed files and checked against them (by
+``benchmarks/update_readme.py``, which keeps the README's copies); every table is a
+:func:`~efb_pin.evaluation.metrics.markdown_table`, as the beyond-studies' are.
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from .._io import write_text_atomic
+from ..evaluation.metrics import markdown_table
 from .spec import _FAULT_DEFAULTS, _fault_labels
 from .beyond import extra_tables
 from .stats import paired_effect, pooled
@@ -115,12 +118,6 @@ def cell_rows(docs: list[dict]) -> list[dict]:
     return rows
 
 
-def _markdown(header: list[str], rows: list[list[str]]) -> str:
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    lines += ["| " + " | ".join(r) + " |" for r in rows]
-    return "\n".join(lines)
-
-
 def part_tables(name: str, docs: list[dict]) -> list[tuple[str, str, list[list[str]]]]:
     """``[(title, markdown, csv rows)]``: the metrics table and the paired-effect table."""
     rows = cell_rows(docs)
@@ -153,7 +150,7 @@ def part_tables(name: str, docs: list[dict]) -> list[tuple[str, str, list[list[s
         trials = f"{len(r['seeds'])}×{len(r['recordings'])}×{n // max(1, len(r['seeds']) * len(r['recordings']))}"
         body.append(lead + cells + [trials + (f" ({div} diverged)" if div else "")])
     tables = [(f"{name}: mean ± std over seeds × recordings × trials",
-               _markdown(head + [m[1] for m in _METRICS] + ["seeds×rec×trials"], body), csv_rows)]
+               markdown_table(head + [m[1] for m in _METRICS] + ["seeds×rec×trials"], body), csv_rows)]
     eff_rows, eff_csv = [], [["network", "content", "train_timing", "character", "taught", "run", "metric",
                               "mean_diff", "ci_lo", "ci_hi", "helped", "pairs"]]
     for r in rows:
@@ -175,7 +172,7 @@ def part_tables(name: str, docs: list[dict]) -> list[tuple[str, str, list[list[s
     if eff_rows:
         eh = head + ["ΔIoU 2 mm [95 % CI]", "IoU helped", "Δangular MSE [95 % CI]", "angle helped"]
         tables.append((f"{name}: feedback effect (with − without, paired), cluster-bootstrap 95 % CI",
-                       _markdown(eh, eff_rows), eff_csv))
+                       markdown_table(eh, eff_rows), eff_csv))
     loop_rows, loop_csv = [], [["network", "content", "train_timing", "character", "taught", "run",
                                 "share_above_20hz", "lag1_autocorr", "rms_z"]]
     for r in rows:
@@ -189,7 +186,7 @@ def part_tables(name: str, docs: list[dict]) -> list[tuple[str, str, list[list[s
     if loop_rows:
         lh = head + ["power above 20 Hz", "lag-1 autocorr.", "rms [z]"]
         tables.append((f"{name}: the feedback loop — the correction's spectrum (mean over trials)",
-                       _markdown(lh, loop_rows), loop_csv))
+                       markdown_table(lh, loop_rows), loop_csv))
     return tables
 
 
@@ -207,11 +204,6 @@ def tables_from_results(results_dir: str | Path) -> dict[str, list[tuple[str, st
         out[name] = part_tables(name, doc["evaluations"]) + extra_tables(
             name, doc["evaluations"], doc.get("novelty") or {})
     return out
-
-
-def _slug(title: str) -> str:
-    words = title.split(":", 1)[-1].lower()
-    return "_".join("".join(ch if ch.isalnum() else " " for ch in words).split()[:3])
 
 
 def _versions() -> dict:
@@ -244,12 +236,12 @@ def machines_of(docs) -> list[dict]:
 
 def machines_table(machines: list[dict]) -> str:
     """Markdown table of :func:`machines_of`, with the note on what a mixed store means."""
-    rows = "\n".join(f"| {m['code_path']} | {m['evaluations']} | {'yes' if m['here'] else 'no'} |"
-                     for m in machines)
+    rows = [[m["code_path"], str(m["evaluations"]), "yes" if m["here"] else "no"]
+            for m in machines]
     return ("Some evaluations were read from a store made on another CPU code path (or before "
             "machines were recorded): they are reused, not recomputed, and agree with a "
             "recomputation here within the golden tolerances, not bit for bit.\n\n"
-            "| CPU code path | evaluations | this machine |\n|---|---|---|\n" + rows)
+            + markdown_table(["CPU code path", "evaluations", "this machine"], rows))
 
 
 def _commit() -> str | None:
@@ -315,58 +307,8 @@ def write_study_outputs(out: Path, plan, docs: dict, timings: dict, missing=()) 
     if any(not m["here"] for m in machines):
         all_tables.append(("where the evaluations ran", machines_table(machines)))
     if missing:
-        all_tables.append(("not yet run", "| evaluation |\n|---|\n" + "\n".join(
-            f"| {m} |" for m in missing)))
+        all_tables.append(("not yet run", markdown_table(["evaluation"], [[m] for m in missing])))
     write_report_html(out / "report.html", f"efb_pin study '{plan.spec.name}'",
                       plan.spec.to_dict(), all_tables, figures, timings, _versions(), _commit())
     return parts
 
-
-# ------------------------------------------------------------------------- the README
-
-README_MARK = "<!-- results:{name} -->"
-README_END = "<!-- /results -->"
-
-
-def readme_blocks(results_root: str | Path) -> dict[str, str]:
-    """``{"<study>/<part>": markdown}`` for every ``<study>/<part>.json`` under
-    ``results_root`` (e.g. ``docs/results``): the text the README holds between
-    ``<!-- results:<study>/<part> -->`` and ``<!-- /results -->``; and each table alone
-    as ``"<study>/<part>#<slug>"`` (:func:`table_slug`), for a README that shows only some
-    of a big part's tables (the report shows them all)."""
-    out = {}
-    root = Path(results_root)
-    # a study's folder has its spec.json; others (docs/results/speed/: benchmark figures)
-    # hold no tables
-    for study in sorted(p for p in root.iterdir() if p.is_dir() and (p / "spec.json").exists()):
-        for part, tables in tables_from_results(study).items():
-            texts = [f"*{title}*\n\n{text}" for title, text, _ in tables]
-            out[f"{study.name}/{part}"] = "\n\n".join(texts)
-            for (title, _, _), text in zip(tables, texts):  # one table: <study>/<part>#<slug>
-                slug = table_slug(title)
-                key, n = f"{study.name}/{part}#{slug}", 2
-                while key in out:
-                    key, n = f"{study.name}/{part}#{slug}-{n}", n + 1
-                out[key] = text
-    return out
-
-
-def table_slug(title: str) -> str:
-    """The first five words of a table's title, lower case, joined by '-' (the README's
-    name of one table: ``<!-- results:<study>/<part>#<slug> -->``)."""
-    words = "".join(ch if ch.isalnum() else " " for ch in title.lower()).split()
-    return "-".join(words[:5])
-
-
-def update_readme(readme: str, blocks: dict[str, str]) -> str:
-    """``readme`` with every marked block replaced by the table text of ``blocks``."""
-    for name, text in blocks.items():
-        start = README_MARK.format(name=name)
-        if start not in readme:
-            continue
-        head, rest = readme.split(start, 1)
-        if README_END not in rest:
-            raise ValueError(f"README block {start} has no {README_END}")
-        _, tail = rest.split(README_END, 1)
-        readme = f"{head}{start}\n{text}\n{README_END}{tail}"
-    return readme
