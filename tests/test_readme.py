@@ -144,7 +144,8 @@ def test_a_number_changed_in_any_document_fails_the_check(tmp_path, capsys):
         _change_a_number_in_a_block(path)
         capsys.readouterr()
         assert tool.main(["--check", "--root", str(root)]) == 1, path.name
-        assert f"{path.relative_to(root).as_posix()}: result tables differ" in capsys.readouterr().err
+        name = path.relative_to(root).as_posix()
+        assert f"{name}: result tables differ" in capsys.readouterr().err
         assert tool.main(["--root", str(root)]) == 0  # regenerated ...
         assert _read(path) == kept                      # ... back to the committed numbers
 
@@ -203,7 +204,8 @@ def _speed_quotes(root: Path) -> dict[str, list[str]]:
         f"{stages['first_run_s']:.1f} s", f"{stages['stages_s']['train']:.1f} s",
         f"{stages['train_over_floor']:.2f}× its floor", f"{stages['floor_s']:.1f} s",
         f"{stages['budget_s']:.1f} s", f"collect {stages['stages_s']['collect']:.1f} s",
-        f"upper {stages['stages_s']['upper']:.1f} s", f"trials {stages['stages_s']['trials']:.1f} s",
+        f"upper {stages['stages_s']['upper']:.1f} s",
+        f"trials {stages['stages_s']['trials']:.1f} s",
         f"{avx2['stages_s']['train']:.1f} s, {avx2['train_over_floor']:.2f}× its floor",
         f"{avx2['floor_s']:.1f} s",
         # the prose around the table and in the known limitations, rounded
@@ -387,7 +389,8 @@ def test_missing_names_on_a_known_text():
 
 def test_slug_is_githubs():
     assert _slug("Studies: `efb-pin study`") == "studies-efb-pin-study"
-    assert _slug("The hierarchy at the paper's timescales") == "the-hierarchy-at-the-papers-timescales"
+    assert (_slug("The hierarchy at the paper's timescales")
+            == "the-hierarchy-at-the-papers-timescales")
 
 
 # ------------------------------------------------------------------- "Using it" and the CLI
@@ -444,6 +447,27 @@ def test_the_snippet_runs(tmp_path, monkeypatch, capsys):
         iou, mse = (float(x) for x in line.split()[1:])
         assert 0.0 <= iou <= 1.0 and 0.0 < mse < 1.0
     assert (tmp_path / "data" / "A.h5").is_file() and (tmp_path / "runs" / "mlp").is_dir()
+
+
+def test_the_two_set_up_commands_are_the_ones_ci_runs():
+    """"Set-up on a fresh machine" holds two one-line commands: the demo's and the tests';
+    `.ci/run` runs the second word for word, and the first's demo arguments parse."""
+    import argparse
+
+    from efb_pin.demo import add_demo_arguments
+
+    setup = _section(_read(ROOT / "README.md"), "Set-up on a fresh machine")
+    commands = [b.strip() for b in re.findall(r"```bash\n(.*?)```", setup, re.S)]
+    assert len(commands) == 2 and all("\n" not in c for c in commands)
+    install = ("python3 -m venv .venv && .venv/bin/pip install torch==2.13.0 && "
+               ".venv/bin/pip install -e ")
+    demo, tests = commands
+    assert demo == install + ". && .venv/bin/python -m efb_pin.demo --char 4"
+    assert tests == install + '".[test]" && .venv/bin/python -m pytest'
+    assert tests in _read(ROOT / ".ci" / "run").splitlines()
+    p = argparse.ArgumentParser()
+    add_demo_arguments(p)
+    assert p.parse_args(shlex.split(demo.split("efb_pin.demo", 1)[1])).char == "4"
 
 
 def test_every_command_line_in_the_readme_parses():
