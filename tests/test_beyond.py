@@ -125,6 +125,8 @@ def test_novelty_is_the_mean_nearest_training_state_distance():
     ref = np.concatenate([(arm_state(d.follower)[::10] - norm.f_mean) / norm.f_std for d in demos])
     want = np.mean([min(np.linalg.norm(a - b) for b in ref) for a in z])
     assert got == pytest.approx(want, rel=1e-9)
+    with pytest.raises(InvalidInput, match="stride=0"):  # a slice step of 0 is no stride
+        novelty(rec, demos, norm, stride=0)
 
 
 def test_teaching_sets_in_the_spec_and_the_plan():

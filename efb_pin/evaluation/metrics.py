@@ -190,7 +190,10 @@ def mean_std(mean: float | None, std: float | None, fmt: str) -> str:
 
 
 def markdown_table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
-    """A Markdown table of text cells."""
+    """A GitHub-style Markdown pipe table of text cells: the ``header`` row, a ``|---|``
+    separator and one line per row, joined by newlines (no trailing one). The package's one
+    table maker: the study report's tables, the beyond-studies' and the README's copies of
+    them are all made with it, so that they stay cell for cell alike."""
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     lines += ["| " + " | ".join(r) + " |" for r in rows]
     return "\n".join(lines)
