@@ -470,6 +470,37 @@ def test_the_two_set_up_commands_are_the_ones_ci_runs():
     assert p.parse_args(shlex.split(demo.split("efb_pin.demo", 1)[1])).char == "4"
 
 
+def _options(parser) -> set[str]:
+    """Every option string of an argparse parser and of its subcommands."""
+    import argparse
+
+    out = set()
+    for action in parser._actions:  # argparse keeps no public list of them
+        out.update(action.option_strings)
+        if isinstance(action, argparse._SubParsersAction):
+            for sub in action.choices.values():
+                out |= _options(sub)
+    return out
+
+
+def test_every_option_the_readme_names_exists():
+    """Each ``--option`` the README or a document names is an option of ``efb-pin`` or of a
+    benchmark or test program it is quoted with."""
+    from efb_pin.cli import build_parser
+
+    known = _options(build_parser())
+    # the other programs the documents quote: the benchmarks and tests/test_golden.py (their
+    # options are the "--..." literals of their source)
+    for src in [*(ROOT / "benchmarks").glob("*.py"), ROOT / "tests" / "test_golden.py"]:
+        known |= set(re.findall(r"[\"'](--[a-z][\w-]*)[\"']", _read(src)))
+    bad = {}
+    for path in _tool().documents(ROOT):
+        names = set(re.findall(r"(?<![\w-])--[a-z][\w-]*", _read(path)))
+        if names - known:
+            bad[path.name] = sorted(names - known)
+    assert not bad, f"options no program has: {bad}"
+
+
 def test_every_command_line_in_the_readme_parses():
     """Each ``efb-pin ...`` line of the README's shell blocks is accepted by the command's
     parser (no option the program does not have)."""
