@@ -58,7 +58,8 @@ from efb_pin.dynamics import (  # noqa: E402
 )
 from efb_pin.dynamics.batch import BatchPlant  # noqa: E402
 from efb_pin.hierarchy.batch import run_batch  # noqa: E402
-from efb_pin.hierarchy.runtime import RunSettings, run_autonomous  # noqa: E402
+from efb_pin.hierarchy.runtime import run_autonomous  # noqa: E402
+from efb_pin.run_settings import RunSettings  # noqa: E402
 from efb_pin.recording import ArmRecord  # noqa: E402
 
 TARGET_SPEEDUP = 4.0

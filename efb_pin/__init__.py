@@ -43,10 +43,10 @@ from .presets import (
     ControlGains,
     OperatorStyle,
     Recipe,
-    RunSettings,
     get_gains,
     get_preset,
 )
+from .run_settings import FeedbackLaw, RunSettings, UpperTiming
 
 # The learning side imports torch: loaded on first use, so that `import efb_pin` stays light.
 _LAZY = {
@@ -103,6 +103,7 @@ __all__ = [
     "train_lower_layer",
     "CheckpointError",
     "EfbPinError",
+    "FeedbackLaw",
     "FileExistsRefused",
     "InvalidInput",
     "ModelLoadError",
@@ -111,6 +112,7 @@ __all__ = [
     "SimulationDiverged",
     "UnknownCharacter",
     "UnreachableBoard",
+    "UpperTiming",
     "Whiteboard",
     "__version__",
     "load_crane_x7",

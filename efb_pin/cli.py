@@ -46,10 +46,10 @@ def _collect_hint(a) -> str:
 def _cmd_train(a) -> int:
     from ._io import check_output_dir, partial_dir
     from .recording import load_demonstrations
-    from .hierarchy.upper_layer import get_timing
     from .learning import split_demonstrations, train_lower_layer
     from .learning.train import RUN_FILES
     from .presets import Recipe
+    from .run_settings import get_timing
 
     check_seed(a.seed, "--seed", minimum=-(2**63))  # torch's range
     check_int(a.epochs, "--epochs", 1, MAX_EPOCHS)  # each bound's cost: efb_pin._checks
@@ -73,10 +73,9 @@ def _cmd_train(a) -> int:
 def _cmd_run(a) -> int:
     from .recording import load_demonstrations
     from .evaluation.trials import check_evaluation_dir, diverged_text, evaluate, save_evaluation
-    from .hierarchy.upper_layer import get_timing
     from .learning.checkpoint import load_lower_layer
     from .operator.characters import check_char
-    from .presets import RunSettings
+    from .run_settings import FeedbackLaw, RunSettings, get_timing
     from .study import upper_recording
     from .study.tasks import TRIAL_SEED
 
@@ -94,13 +93,11 @@ def _cmd_run(a) -> int:
     if a.timing:
         t = get_timing(a.timing)
         timing = {"horizon": t.horizon, "refresh": t.refresh}
-    if a.kp is not None and a.feedback_gain != 1.0:
-        raise EfbPinError(f"--kp {a.kp} and --feedback-gain {a.feedback_gain} both set the "
-                          "proportional gain; give one of them")
-    gain = a.feedback_gain if a.kp is None else a.kp
-    settings = RunSettings(feedback=not a.no_feedback, feedback_mode=a.feedback_mode,
-                           feedback_gain=gain, feedback_law=a.feedback_law,
-                           feedback_ki=a.ki, feedback_kd=a.kd, **timing)
+    if a.kp is not None:  # one spelling of the gain (kp was an alias of it)
+        raise EfbPinError(f"--kp is gone: the proportional gain is --feedback-gain (--feedback-gain "
+                          f"{a.kp})")
+    law = FeedbackLaw(a.feedback_law, kp=a.feedback_gain, ki=a.ki, kd=a.kd)
+    settings = RunSettings(feedback=not a.no_feedback, reading=a.feedback_mode, law=law, **timing)
     check_evaluation_dir(a.out, a.overwrite)
     a._hint = lambda a: f"nothing was written to {a.out}"
     lower = load_lower_layer(a.checkpoint, expect_upper=a.upper,
@@ -150,8 +147,10 @@ def _cmd_study(a) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from .hierarchy.error_feedback import READINGS
     from .learning.dataset import UPPER_CONTENTS
+    from .run_settings import LAWS, READINGS, TIMINGS, FeedbackLaw, RunSettings
+
+    run, law = RunSettings(), FeedbackLaw()  # the defaults
 
     upper_choices = " | ".join(UPPER_CONTENTS)
     p = argparse.ArgumentParser(prog="efb-pin", description=__doc__)
@@ -176,7 +175,7 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--n-train", type=int, default=5)
     t.add_argument("--n-val", type=int, default=2)
-    t.add_argument("--timing", default="paper", choices=["paper", "sliding", "next-step"],
+    t.add_argument("--timing", default="paper", choices=list(TIMINGS),
                    help="upper-layer timing the pairs are built with (paper: H = R = 10 network steps)")
     t.add_argument("--threads", type=int, default=None, help="torch threads (recorded)")
     t.add_argument("--out", required=True)
@@ -188,15 +187,16 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--char", required=True)
     r.add_argument("--trials", type=int, default=5)
     r.add_argument("--no-feedback", action="store_true")
-    r.add_argument("--feedback-mode", default="previous", choices=list(READINGS))
-    r.add_argument("--feedback-gain", type=float, default=1.0,
-                   help="gain g (the paper: 1); the same as --kp: give one of the two")
-    r.add_argument("--feedback-law", default="p", choices=["p", "pi", "pid"],
+    r.add_argument("--feedback-mode", default=run.reading, choices=list(READINGS),
+                   help=f"the reading of the prediction f^(k+1) (default {run.reading})")
+    r.add_argument("--feedback-gain", type=float, default=law.kp,
+                   help=f"gain g, the kp of the law (the paper: {law.kp:g})")
+    r.add_argument("--feedback-law", default=law.law, choices=list(LAWS),
                    help="law on the error: p (the paper's), pi, pid")
-    r.add_argument("--kp", type=float, default=None, help="proportional gain (= --feedback-gain)")
-    r.add_argument("--ki", type=float, default=0.0, help="integral gain [1/s] (pi, pid)")
-    r.add_argument("--kd", type=float, default=0.0, help="derivative gain [s] (pid)")
-    r.add_argument("--timing", default=None, choices=["paper", "sliding", "next-step"],
+    r.add_argument("--kp", type=float, default=None, help=argparse.SUPPRESS)  # gone: one line
+    r.add_argument("--ki", type=float, default=law.ki, help="integral gain [1/s] (pi, pid)")
+    r.add_argument("--kd", type=float, default=law.kd, help="derivative gain [s] (pid)")
+    r.add_argument("--timing", default=None, choices=list(TIMINGS),
                    help="upper-layer timing at run time (default: the network's training timing)")
     r.add_argument("--upper", default=None, choices=list(UPPER_CONTENTS), metavar="CONTENT",
                    help=f"expected upper-layer content of the checkpoint: {upper_choices}")

@@ -63,12 +63,13 @@ def check_demo_arguments(a) -> Path:
 
 def add_demo_arguments(p: argparse.ArgumentParser) -> None:
     """The demo's options (``python -m efb_pin.demo`` and ``efb-pin demo``)."""
-    from .hierarchy.error_feedback import READINGS
+    from .run_settings import READINGS, RunSettings
 
+    run = RunSettings()  # the defaults
     p.add_argument("--char", default="4", help="character to write autonomously (default 4)")
     p.add_argument("--model", default="mlp", choices=["mlp", "lstm"])
-    p.add_argument("--feedback-mode", default="previous", choices=list(READINGS))
-    p.add_argument("--feedback-gain", type=float, default=1.0)
+    p.add_argument("--feedback-mode", default=run.reading, choices=list(READINGS))
+    p.add_argument("--feedback-gain", type=float, default=run.law.kp)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--trials", type=int, default=5)
     p.add_argument("--epochs", type=int, default=1000, help="training epochs (the paper: 1000)")

@@ -1,6 +1,6 @@
 """Every number the study chose, as frozen, named entries (printed in results, easy to diff).
 
-Five kinds of settings, each a frozen dataclass whose defaults are the values used
+Four kinds of settings, each a frozen dataclass whose defaults are the values used
 throughout, with ``to_dict()`` (JSON-safe) and ``from_dict()`` (its inverse; unknown keys
 are refused):
 
@@ -9,12 +9,14 @@ are refused):
   :class:`~efb_pin.dynamics.whiteboard.Whiteboard` is a BoardSettings with geometry and the
   law);
 * :class:`OperatorStyle` — how the simulated person writes;
-* :class:`Recipe` — the lower layer's training data and optimisation (the paper's values);
-* :class:`RunSettings` — how an autonomous run is made (error feedback, timing, noise).
+* :class:`Recipe` — the lower layer's training data and optimisation (the paper's values).
 
-:data:`PRESETS` names the entries of each kind; ``tests/test_presets.py`` checks that every
-entry is frozen and survives ``from_dict(to_dict())``. What the robot *is* (masses, nominal
-inertias, friction, servo limits) lives with its model in :mod:`efb_pin.dynamics.model`.
+How an autonomous run is made (error feedback, timing, noise, faults) is
+:class:`~efb_pin.run_settings.RunSettings`, in :mod:`efb_pin.run_settings` with the readings,
+laws and timings it is made of. :data:`PRESETS` names the entries of each kind (the runs'
+too); ``tests/test_presets.py`` checks that every entry is frozen and survives
+``from_dict(to_dict())``. What the robot *is* (masses, nominal inertias, friction, servo
+limits) lives with its model in :mod:`efb_pin.dynamics.model`.
 """
 
 from __future__ import annotations
@@ -37,12 +39,10 @@ from ._checks import (
     check_number,
 )
 from .errors import InvalidInput, check_choice
-from .hierarchy.error_feedback import READINGS
-from .hierarchy.upper_layer import UpperTiming
+from .run_settings import RunSettings, UpperTiming
 from .state import LOCKED_JOINT
 
 __all__ = [
-    "COMMAND_MODES",
     "CRANE_X7_RIG",
     "FILTER_MODES",
     "GAIN_PRESETS",
@@ -51,7 +51,6 @@ __all__ = [
     "ControlGains",
     "OperatorStyle",
     "Recipe",
-    "RunSettings",
     "get_gains",
     "get_preset",
 ]
@@ -444,107 +443,6 @@ class Recipe:
     @classmethod
     def from_dict(cls, d: dict) -> Recipe:
         """Inverse of :meth:`to_dict`; unknown keys raise :class:`InvalidInput`."""
-        return _from_dict(cls, d)
-
-
-# ----------------------------------------------------------------------------- run settings
-
-COMMAND_MODES = ("interpolate", "hold")
-"""How the follower's command moves between network steps (see :class:`RunSettings`)."""
-
-
-@dataclass(frozen=True)
-class RunSettings:
-    """How an autonomous run is made (recorded with every result).
-
-    Attributes:
-        feedback: Apply the error feedback.
-        feedback_mode: The reading of f̂(k+1), one of
-            :data:`~efb_pin.hierarchy.error_feedback.READINGS`.
-        feedback_gain: Gain g on the error (1 in the paper); the kp of a PI/PID law.
-        feedback_law: ``"p"`` (the paper's), ``"pi"`` or ``"pid"``
-            (:class:`~efb_pin.hierarchy.error_feedback.FeedbackLaw`).
-        feedback_ki, feedback_kd: integral [1/s] and derivative [s] gains of that law.
-        horizon, refresh: The upper layer's timing H, R [network steps]; None (default)
-            takes the lower layer's training timing (``Recipe.horizon``/``refresh``).
-        command: One of :data:`COMMAND_MODES`: ``"interpolate"`` steers the follower every
-            2 ms toward the leader state interpolated between the network's predictions,
-            ``"hold"`` applies each prediction at once.
-        angle_noise: Encoder noise std added to measured angles [rad].
-        init_noise: Std of the initial-pose perturbation of the used joints [rad].
-        push_force: Faults: a push at the pen tip [N] in the board plane (0: none) ...
-        push_time: ... starting at this time [s] (None: mid-stroke, the middle of the
-            recording's longest inked stretch) ...
-        push_duration: ... for this long [s] ...
-        push_angle: ... along this direction in the board plane [deg] (0 = board x).
-        board_offset: The board moved along its normal [m] (+ toward the pen), against the
-            recording's board.
-        torque_scale: The servos' torque limits scaled by this factor (0.8 = 20 % weaker).
-    """
-
-    feedback: bool = True
-    feedback_mode: str = "previous"
-    feedback_gain: float = 1.0
-    feedback_law: str = "p"
-    feedback_ki: float = 0.0
-    feedback_kd: float = 0.0
-    horizon: int | None = None
-    refresh: int | None = None
-    command: str = "interpolate"
-    angle_noise: float = 2e-4
-    init_noise: float = 2e-3
-    push_force: float = 0.0
-    push_time: float | None = None
-    push_duration: float = 0.1
-    push_angle: float = 0.0
-    board_offset: float = 0.0
-    torque_scale: float = 1.0
-
-    def __post_init__(self):
-        if not isinstance(self.feedback, bool):  # "no" would be true
-            raise InvalidInput(f"feedback={self.feedback!r} must be True or False")
-        check_choice("feedback_mode", self.feedback_mode, READINGS)
-        for name, kw in (("push_force", {"minimum": 0}), ("push_duration", {"minimum": 0}),
-                         ("push_angle", {}), ("board_offset", {}),
-                         ("torque_scale", {"positive": True})):
-            object.__setattr__(self, name, check_number(getattr(self, name), name, **kw))
-        if self.push_time is not None:
-            object.__setattr__(self, "push_time", check_number(self.push_time, "push_time [s]",
-                                                                minimum=0))
-        check_choice("command", self.command, COMMAND_MODES)
-        object.__setattr__(self, "feedback_gain", check_number(self.feedback_gain, "feedback_gain"))
-        for name in ("feedback_ki", "feedback_kd"):
-            object.__setattr__(self, name, check_number(getattr(self, name), name))
-        self.law()  # validates the law and its gains
-        for name in ("horizon", "refresh"):
-            v = getattr(self, name)
-            if v is not None:
-                UpperTiming(**{name: v})  # validates: an int >= 1
-                object.__setattr__(self, name, int(v))
-        for name in ("angle_noise", "init_noise"):
-            v = check_number(getattr(self, name), f"{name} [rad]", minimum=0)
-            object.__setattr__(self, name, v)
-
-    def law(self):
-        """The :class:`~efb_pin.hierarchy.error_feedback.FeedbackLaw` of these settings."""
-        from .hierarchy.error_feedback import FeedbackLaw
-
-        return FeedbackLaw(self.feedback_law, kp=self.feedback_gain, ki=self.feedback_ki,
-                           kd=self.feedback_kd)
-
-    def timing_for(self, lower) -> UpperTiming:
-        """The upper-layer timing of a run of ``lower``: these settings', else its training's."""
-        recipe = lower.recipe
-        h = self.horizon if self.horizon is not None else (recipe.horizon if recipe else 10)
-        r = self.refresh if self.refresh is not None else (recipe.refresh if recipe else 10)
-        return UpperTiming(h, r)
-
-    def to_dict(self) -> dict:
-        return asdict(self)
-
-    @classmethod
-    def from_dict(cls, d: dict) -> RunSettings:
-        """Inverse of :meth:`to_dict`."""
         return _from_dict(cls, d)
 
 

@@ -12,9 +12,11 @@ def test_every_public_name_resolves():
 
 
 def test_lazy_learning_names_are_the_modules_objects():
-    from efb_pin.hierarchy.runtime import RunSettings, run_autonomous
+    from efb_pin.hierarchy.runtime import run_autonomous
+    from efb_pin.run_settings import FeedbackLaw, RunSettings, UpperTiming
 
     assert efb_pin.RunSettings is RunSettings
+    assert efb_pin.FeedbackLaw is FeedbackLaw and efb_pin.UpperTiming is UpperTiming
     assert efb_pin.run_autonomous is run_autonomous
 
 

@@ -14,7 +14,8 @@ from efb_pin.dynamics import Plant, Whiteboard, load_crane_x7, pen_jacobian
 from efb_pin.dynamics.batch import BatchPlant
 from efb_pin.errors import InvalidInput
 from efb_pin.hierarchy.batch import evaluate_batch, run_batch
-from efb_pin.hierarchy.runtime import RunSettings, run_autonomous
+from efb_pin.hierarchy.runtime import run_autonomous
+from efb_pin.run_settings import RunSettings
 from efb_pin.learning import LowerLayer, Recipe, fit_normalizer, make_model
 from efb_pin.recording import ArmRecord
 
@@ -152,7 +153,7 @@ def test_step_batch_rows_are_one_sample_steps(demo, kind):
 def test_batched_trials_are_their_sequential_twins_mlp(demo, mode):
     upper = shortened(demo, 300)
     lower = lower_layer(demo, "mlp")
-    settings = RunSettings(feedback_mode=mode)
+    settings = RunSettings(reading=mode)
     seeds = [7, 8, 8, 30]
     seq = [run_autonomous(lower, upper, settings, seed=s) for s in seeds]
     assert_twins(seq, run_batch(lower, upper, settings, seeds))
@@ -162,7 +163,7 @@ def test_batched_trials_are_their_sequential_twins_mlp(demo, mode):
 def test_batched_trials_are_their_sequential_twins_lstm(demo, mode):
     upper = shortened(demo, 120)
     lower = lower_layer(demo, "lstm")
-    settings = RunSettings(feedback_mode=mode)
+    settings = RunSettings(reading=mode)
     seeds = [1, 2]
     seq = [run_autonomous(lower, upper, settings, seed=s) for s in seeds]
     assert_twins(seq, run_batch(lower, upper, settings, seeds))

@@ -215,7 +215,8 @@ def training_fingerprint(kind: str, lr_scale: float = 1.0) -> dict:
 def run_fingerprint(robot=None, gains=None) -> dict:
     """1 s of autonomous writing of 'A' by an untrained MLP with error feedback."""
     from efb_pin.collect import record_demonstration
-    from efb_pin.hierarchy.runtime import RunSettings, run_autonomous
+    from efb_pin.hierarchy.runtime import run_autonomous
+    from efb_pin.run_settings import RunSettings
     from efb_pin.learning import LowerLayer, Recipe, fit_normalizer, make_model
     from efb_pin.recording import ArmRecord
 
@@ -233,7 +234,7 @@ def run_fingerprint(robot=None, gains=None) -> dict:
                        {"recipe": Recipe().to_dict()})
     out = {}
     for mode in ("previous", "two_pass"):
-        run = run_autonomous(lower, upper, RunSettings(feedback_mode=mode), seed=7,
+        run = run_autonomous(lower, upper, RunSettings(reading=mode), seed=7,
                              robot=robot, gains=gains)
         out[mode] = {"length": len(run.theta), "pen_xy": _rows(run.pen_xy, RUN_EVERY),
                      "command": _rows(run.command, RUN_EVERY)}

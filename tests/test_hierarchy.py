@@ -14,14 +14,8 @@ import pytest
 from numpy.testing import assert_allclose, assert_array_equal
 
 from efb_pin.errors import InvalidInput
-from efb_pin.hierarchy.error_feedback import READINGS, ErrorFeedback, correction_spectrum
-from efb_pin.hierarchy.upper_layer import (
-    TIMINGS,
-    ReplayedUpperLayer,
-    UpperTiming,
-    get_timing,
-    held_target_indices,
-)
+from efb_pin.hierarchy.error_feedback import ErrorFeedback, correction_spectrum
+from efb_pin.hierarchy.upper_layer import ReplayedUpperLayer
 from efb_pin.learning.dataset import (
     UPPER_CONTENTS,
     coarse_pairs,
@@ -29,6 +23,14 @@ from efb_pin.learning.dataset import (
     make_sequence_dataset,
 )
 from efb_pin.presets import Recipe
+from efb_pin.run_settings import (
+    READINGS,
+    TIMINGS,
+    FeedbackLaw,
+    UpperTiming,
+    get_timing,
+    held_target_indices,
+)
 from synthetic import make_demo
 
 USED = [0, 1, 3, 4, 5, 6]  # J1 J2 J4 J5 J6 J7: J3 is locked
@@ -238,7 +240,7 @@ def f_now(j: int) -> np.ndarray:
 def test_one_pass_readings(demo, upper6, reading, gain):
     F = follower_state(demo)[:, :6]
     last = upper6.last
-    fb = ErrorFeedback(upper6, reading, gain)
+    fb = ErrorFeedback(upper6, reading, FeedbackLaw(kp=gain))
     lower = FakeLower(6, allow_calls=False)  # one-pass readings never call the lower layer
     for j in range(last + 3):
         step = fb.lower_input(j, f_now(j), lower)
@@ -263,7 +265,7 @@ def test_one_pass_readings(demo, upper6, reading, gain):
 def test_two_pass_reading(demo, upper6, gain):
     F = follower_state(demo)[:, :6]
     last = upper6.last
-    fb = ErrorFeedback(upper6, "two_pass", gain)
+    fb = ErrorFeedback(upper6, "two_pass", FeedbackLaw(kp=gain))
     lower = FakeLower(6)
     for j in range(last + 3):
         lower.n = 5 * j + 1  # some recurrent state
@@ -289,7 +291,7 @@ def test_gain_scales_the_correction(demo, upper6):
     steps = {}
     for g in (1.0, 0.5, -2.0):
         for reading in READINGS:
-            fb = ErrorFeedback(upper6, reading, g)
+            fb = ErrorFeedback(upper6, reading, FeedbackLaw(kp=g))
             lower = FakeLower(6)
             out = []
             for j in range(15):
@@ -304,7 +306,8 @@ def test_gain_scales_the_correction(demo, upper6):
 
 
 @pytest.mark.parametrize("reading", READINGS)
-@pytest.mark.parametrize("off", [dict(enabled=False), dict(gain=0.0), dict(gain=0)])
+@pytest.mark.parametrize("off", [dict(enabled=False), dict(law=FeedbackLaw(kp=0.0)),
+                                 dict(law=FeedbackLaw(kp=0))])
 def test_disabled_feedback_gives_the_target_exactly(demo, upper6, reading, off):
     F = follower_state(demo)[:, :6]
     fb = ErrorFeedback(upper6, reading, **off)
@@ -345,8 +348,8 @@ def test_feedback_on_a_subset_of_channels(demo):
 def test_feedback_arguments_are_checked(upper6):
     with pytest.raises(InvalidInput, match="'next'"):
         ErrorFeedback(upper6, "next")
-    for bad in (float("nan"), float("inf"), "1", True, None):
-        with pytest.raises(InvalidInput, match="gain"):
+    for bad in (0.5, "p", True, None):  # the gain is the law's: no second spelling
+        with pytest.raises(InvalidInput, match="law must be a FeedbackLaw"):
             ErrorFeedback(upper6, "previous", bad)
 
 
@@ -487,8 +490,6 @@ def law_loop(errors: np.ndarray, kp, ki, kd, windup_abs, ts=0.02, wd=50.0, pid=F
 @pytest.mark.parametrize("law, kp, ki, kd", [("pi", 0.5, 5.0, 0.0), ("pid", 1.0, 2.0, 0.01),
                                                ("pi", 0.0, 50.0, 0.0)])
 def test_pi_pid_laws_against_a_loop(demo, upper6, law, kp, ki, kd):
-    from efb_pin.hierarchy.error_feedback import FeedbackLaw
-
     scale = np.full(6, 0.05)
     fb = ErrorFeedback(upper6, "previous", law=FeedbackLaw(law, kp=kp, ki=ki, kd=kd), scale=scale)
     lower = FakeLower(6, allow_calls=False)
@@ -506,20 +507,18 @@ def test_pi_pid_laws_against_a_loop(demo, upper6, law, kp, ki, kd):
 
 
 def test_p_law_is_the_papers_formula(demo, upper6):
-    from efb_pin.hierarchy.error_feedback import FeedbackLaw
-
-    a = ErrorFeedback(upper6, "previous", 0.7)
+    """f_in = f_upper(k+10) + g·(f_upper(k) − f̂(k)), g = kp = 0.7, from the recording alone."""
+    F = follower_state(demo)[:, :6]
     b = ErrorFeedback(upper6, "previous", law=FeedbackLaw("p", kp=0.7))
     for j in range(20):
-        sa, sb = a.lower_input(j, f_now(j), None), b.lower_input(j, f_now(j), None)
-        assert_array_equal(sa.f_in, sb.f_in)
-        a.observe(f_hat_of(j))
+        sb = b.lower_input(j, f_now(j), None)
+        tgt, ref = F[STRIDE * min(10 * (j // 10) + 10, upper6.last)], F[STRIDE * j]
+        pred = ref if j == 0 else f_hat_of(j - 1)[:6]
+        assert_array_equal(sb.f_in, tgt + 0.7 * (ref - pred))
         b.observe(f_hat_of(j))
 
 
 def test_feedback_law_validation():
-    from efb_pin.hierarchy.error_feedback import FeedbackLaw
-
     with pytest.raises(InvalidInput, match="feedback law='pd'"):
         FeedbackLaw("pd")
     with pytest.raises(InvalidInput, match="takes no ki/kd"):

@@ -34,7 +34,8 @@ def test_the_defaults_are_the_presets():
     """What the library uses when nothing is said is what the registry names."""
     from efb_pin.collect import CollectionSetup
     from efb_pin.dynamics import Whiteboard
-    from efb_pin.presets import BoardSettings, OperatorStyle, Recipe, RunSettings
+    from efb_pin.presets import BoardSettings, OperatorStyle, Recipe
+    from efb_pin.run_settings import RunSettings
 
     setup = CollectionSetup()
     assert setup.gains is get_preset("gains", "crane_x7_rig")

@@ -39,7 +39,7 @@ from efb_pin.errors import (
 from efb_pin.evaluation.trials import Evaluation, save_evaluation, summarize, trial_metrics
 from efb_pin.learning import Recipe, load_lower_layer, make_model, train_lower_layer
 from efb_pin.learning.checkpoint import save_checkpoint
-from efb_pin.presets import RunSettings
+from efb_pin.run_settings import RunSettings
 from efb_pin.recording import ArmRecord, Demonstration, load_demonstrations, save_demonstrations
 
 FAST = Recipe(epochs=3, lr=1e-3)

@@ -46,7 +46,7 @@ from efb_pin import (  # noqa: E402
 from efb_pin._checks import MAX_DEMOS, MAX_EPOCHS, MAX_PLAN_SAMPLES, MAX_TRIALS  # noqa: E402
 from efb_pin.cli import main  # noqa: E402
 from efb_pin.errors import EfbPinError, InvalidInput  # noqa: E402
-from efb_pin.hierarchy.upper_layer import UpperTiming  # noqa: E402
+from efb_pin.run_settings import UpperTiming  # noqa: E402
 from efb_pin.learning import split_demonstrations  # noqa: E402
 from efb_pin.study.spec import SMOKE, Part, RunVariant, StudySpec, load_spec  # noqa: E402
 
@@ -605,7 +605,9 @@ def test_public_functions_raise_the_packages_errors_for_wrong_types(calls, data)
     (["study", "--preset", "smoke", "--workers", "0", "--dry-run"], "--workers=0 must be"),
     (["study", "--preset", "smoke", "--workers", "-1", "--dry-run"], "--workers=-1 must be"),
     (["run", "--checkpoint", "ck", "--char", "1", "--kp", "3", "--feedback-gain", "0.5",
-      "--out", "r"], "--kp 3.0 and --feedback-gain 0.5 both set the proportional gain"),
+      "--out", "r"], "--kp is gone: the proportional gain is --feedback-gain"),
+    (["run", "--checkpoint", "ck", "--char", "1", "--kp", "3", "--out", "r"],
+     "--kp is gone: the proportional gain is --feedback-gain (--feedback-gain 3.0)"),
 ])
 def test_7_ambiguous_or_out_of_range_options_are_refused_first(tmp_path, monkeypatch, capsys,
                                                                 args, says):

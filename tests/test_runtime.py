@@ -34,8 +34,9 @@ from efb_pin.learning import (
     train_lower_layer,
 )
 from efb_pin.evaluation.trials import METRICS, summarize, trial_metrics
-from efb_pin.hierarchy.runtime import RunSettings, run_autonomous
-from efb_pin.hierarchy.upper_layer import ReplayedUpperLayer, UpperTiming
+from efb_pin.hierarchy.runtime import run_autonomous
+from efb_pin.hierarchy.upper_layer import ReplayedUpperLayer
+from efb_pin.run_settings import FeedbackLaw, RunSettings, UpperTiming
 from efb_pin.recording import ArmRecord, Demonstration
 from synthetic import make_demo
 
@@ -229,7 +230,7 @@ CALL_KEYS = {"j", "k", "f_j", "target", "reference", "prediction", "correction",
 )
 def test_feedback_input_matches_recomputation(lowers, upper, content, mode, gain):
     lower = lowers[("mlp", content)]
-    run = run_autonomous(lower, upper, RunSettings(feedback_mode=mode, feedback_gain=gain), seed=3)
+    run = run_autonomous(lower, upper, RunSettings(reading=mode, law=FeedbackLaw(kp=gain)), seed=3)
     assert run.diverged is None
     assert run.length == SHORT and len(run.theta) == SHORT
     assert run.timing == UpperTiming(10, 10)
@@ -263,7 +264,7 @@ def test_feedback_input_matches_recomputation(lowers, upper, content, mode, gain
 def test_pi_and_pid_laws_in_a_run(lowers, upper, law, ki, kd):
     """The run applies the law to the recorded errors: recomputed here from them."""
     lower = lowers[("mlp", "theta,dtheta,tau")]
-    s = RunSettings(feedback_law=law, feedback_gain=0.8, feedback_ki=ki, feedback_kd=kd)
+    s = RunSettings(law=FeedbackLaw(law, kp=0.8, ki=ki, kd=kd))
     run = run_autonomous(lower, upper, s, seed=4)
     c = run.calls
     e = c["reference"] - c["prediction"]
@@ -277,16 +278,16 @@ def test_pi_and_pid_laws_in_a_run(lowers, upper, law, ki, kd):
         out.append(0.8 * e[i] + ki * integral + kd * deriv)
     assert_allclose(c["correction"], np.array(out), rtol=1e-10, atol=1e-13)
     assert np.abs(c["correction"][1:]).max() > 0
-    p_run = run_autonomous(lower, upper, RunSettings(feedback_gain=0.8), seed=4)
+    p_run = run_autonomous(lower, upper, RunSettings(law=FeedbackLaw(kp=0.8)), seed=4)
     assert not np.allclose(p_run.theta, run.theta)
     with pytest.raises(InvalidInput, match="takes no ki/kd"):
-        RunSettings(feedback_ki=1.0)
+        FeedbackLaw(ki=1.0)
 
 
 def test_gain_half_is_half_the_unit_gain_correction(lowers, upper):
     """Same trial, gain 0.5 vs 1: the first correction (same state, same prediction) halves."""
     lower = lowers[("mlp", "theta,dtheta,tau")]
-    runs = {g: run_autonomous(lower, upper, RunSettings(feedback_mode="two_pass", feedback_gain=g),
+    runs = {g: run_autonomous(lower, upper, RunSettings(reading="two_pass", law=FeedbackLaw(kp=g)),
                               seed=4) for g in (1.0, 0.5)}
     c1, c5 = runs[1.0].calls, runs[0.5].calls
     assert_array_equal(c1["f_j"][0], c5["f_j"][0])
@@ -296,11 +297,11 @@ def test_gain_half_is_half_the_unit_gain_correction(lowers, upper):
     assert not np.allclose(runs[1.0].theta, runs[0.5].theta)
 
 
-@pytest.mark.parametrize("off", [dict(feedback=False), dict(feedback_gain=0.0)])
+@pytest.mark.parametrize("off", [dict(feedback=False), dict(law=FeedbackLaw(kp=0.0))])
 @pytest.mark.parametrize("mode", ["previous", "literal", "two_pass"])
 def test_without_feedback_the_input_is_the_held_target(lowers, upper, shift_run_parts, mode, off):
     lower = lowers[("mlp", "theta,dtheta,tau")]
-    run = run_autonomous(lower, upper, RunSettings(feedback_mode=mode, **off), seed=3)
+    run = run_autonomous(lower, upper, RunSettings(reading=mode, **off), seed=3)
     F = follower_state(upper)
     want = F[[target_sample(j, SHORT) for j in range(network_steps(SHORT))]]
     assert_array_equal(run.calls["f_in"], want)
@@ -312,7 +313,7 @@ def test_without_feedback_the_input_is_the_held_target(lowers, upper, shift_run_
     # and no trial pass is made, even for 'two_pass'
     hold, ramp = shift_run_parts
     shift = ShiftLower("theta", hold, ramp, 0.001)
-    run = run_autonomous(shift, upper, RunSettings(feedback_mode=mode, **off), seed=3)
+    run = run_autonomous(shift, upper, RunSettings(reading=mode, **off), seed=3)
     assert shift.n_step_calls == network_steps(SHORT)
     assert_array_equal(run.calls["f_in"], want[:, :6])
 
@@ -324,7 +325,7 @@ def test_feedback_formula_with_a_known_predictor(upper, shift_run_parts, mode, g
     hold, ramp = shift_run_parts
     shift = 0.003
     lower = ShiftLower("theta,dtheta", hold, ramp, shift)
-    run = run_autonomous(lower, upper, RunSettings(feedback_mode=mode, feedback_gain=gain), seed=1)
+    run = run_autonomous(lower, upper, RunSettings(reading=mode, law=FeedbackLaw(kp=gain)), seed=1)
     assert run.diverged is None
     F = follower_state(upper)[:, :12]
     n = network_steps(SHORT)
@@ -409,7 +410,7 @@ def test_sliding_and_next_step_with_a_known_predictor(upper, shift_run_parts, H,
     hold, ramp = shift_run_parts
     s = 0.002
     lower = ShiftLower("theta", hold, ramp, s)
-    run = run_autonomous(lower, upper, RunSettings(horizon=H, refresh=R, feedback_mode=mode),
+    run = run_autonomous(lower, upper, RunSettings(horizon=H, refresh=R, reading=mode),
                          seed=0)
     F = follower_state(upper)[:, :6]
     n = network_steps(SHORT)
@@ -460,10 +461,12 @@ def test_stride_comes_from_the_training_recipe(upper, shift_run_parts):
 
 
 def test_run_settings_are_checked():
-    with pytest.raises(InvalidInput, match="feedback_mode"):
-        RunSettings(feedback_mode="next")
-    with pytest.raises(InvalidInput, match="feedback_gain"):
-        RunSettings(feedback_gain=float("nan"))
+    with pytest.raises(InvalidInput, match=r"RunSettings.reading='next' is not valid; choose one of \['previous'"):
+        RunSettings(reading="next")
+    with pytest.raises(InvalidInput, match="feedback kp"):
+        RunSettings(law=FeedbackLaw(kp=float("nan")))
+    with pytest.raises(InvalidInput, match="RunSettings.law=1.0 must be a FeedbackLaw"):
+        RunSettings(law=1.0)
     with pytest.raises(InvalidInput, match="horizon=0"):
         RunSettings(horizon=0)
     with pytest.raises(InvalidInput, match="refresh=2.5"):
@@ -481,7 +484,7 @@ def test_run_settings_are_checked():
 
 def test_lstm_two_pass_advances_the_state_once_per_network_step(lowers, upper):
     lower = lowers[("lstm", "theta,dtheta,tau")]
-    run = run_autonomous(lower, upper, RunSettings(feedback_mode="two_pass"), seed=5)
+    run = run_autonomous(lower, upper, RunSettings(reading="two_pass"), seed=5)
     assert run.diverged is None
     c = run.calls
     F = follower_state(upper)
@@ -528,7 +531,7 @@ def test_command_is_interpolated_between_calls(upper, shift_run_parts, mode):
     'two_pass' this also shows the trial pass was undone (else the ramp would be twice as steep)."""
     hold, ramp = shift_run_parts
     lower = ShiftLower("theta,dtheta,tau", hold, ramp, 0.0)
-    run = run_autonomous(lower, upper, RunSettings(feedback_mode=mode), seed=0)
+    run = run_autonomous(lower, upper, RunSettings(reading=mode), seed=0)
     k = np.arange(SHORT)
     assert_allclose(run.command, hold + (k / STRIDE)[:, None] * ramp, rtol=0, atol=1e-13)
     assert_allclose(run.command[0], start_command(upper), rtol=0, atol=0)

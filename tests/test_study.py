@@ -15,6 +15,7 @@ import pytest
 
 from efb_pin.errors import InvalidInput
 from efb_pin.study.runner import expand
+from efb_pin.run_settings import FeedbackLaw
 from efb_pin.study.spec import PRESETS, RunVariant, StudySpec, load_spec
 from efb_pin.study.stats import paired_effect
 
@@ -35,7 +36,7 @@ def test_toml_spec_round_trip_and_defaults(tmp_path):
     assert spec.name == "mine" and spec.trials == 2 and spec.epochs == 1000
     (part,) = spec.parts
     assert part.networks == ("mlp",) and part.seeds == (0, 3)
-    assert part.runs == (RunVariant(feedback=False), RunVariant(reading="two_pass", gain=0.5))
+    assert part.runs == (RunVariant(feedback=False), RunVariant(reading="two_pass", law=FeedbackLaw(kp=0.5)))
     again = StudySpec.from_dict({**spec.to_dict(), "parts": None} | {"part": [
         {**q, "run": q.pop("runs")} for q in spec.to_dict()["parts"]]})
     assert again == spec

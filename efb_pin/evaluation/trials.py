@@ -9,7 +9,7 @@ response angles [rad²]. (The paper's formula is a plain signed sum under an "MS
 we report the MSE, and the signed sum per joint alongside.)
 
 Trials differ by seeded sensor noise (encoder offsets and white angle noise) and a small
-initial-pose perturbation; see :class:`~efb_pin.presets.RunSettings`.
+initial-pose perturbation; see :class:`~efb_pin.run_settings.RunSettings`.
 """
 
 from __future__ import annotations
@@ -27,7 +27,8 @@ from .._io import json_text, staged_dir, write_text_atomic
 from ..recording import Demonstration
 from ..errors import InvalidInput
 from ..hierarchy.error_feedback import correction_spectrum
-from ..hierarchy.runtime import AutonomousRun, RunSettings, run_autonomous
+from ..hierarchy.runtime import AutonomousRun, run_autonomous
+from ..run_settings import RunSettings
 from ..state import USED_JOINTS
 from .drawing import ink_polylines, iou_of_drawings, save_comparison_png
 from .metrics import (

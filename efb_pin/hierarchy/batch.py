@@ -36,8 +36,9 @@ from ..dynamics.batch import BatchPlant
 from ..dynamics.model import RobotModel
 from ..dynamics.whiteboard import Whiteboard
 from ..errors import InvalidInput
-from ..presets import ControlGains, RunSettings
+from ..presets import ControlGains
 from ..recording import Demonstration
+from ..run_settings import RunSettings
 from ..state import N_JOINTS, OMEGA, STATE_DIM, TAU, THETA, USED_JOINTS, arm_state
 from .runtime import AutonomousRun, _LowerLayerPartner
 from .trial import trial_setup
@@ -167,7 +168,7 @@ def _run_batch(lower, recording, settings, seeds, robot, board, gains, substeps,
     for fb in fbs:
         fb.reset()
     states = None  # the LSTM rows' recurrent states
-    two_pass = settings.feedback_mode == "two_pass" and fbs[0].active
+    two_pass = settings.reading == "two_pass" and fbs[0].active
 
     sensed = np.zeros((3, T, n, N_JOINTS))  # theta, omega, tau of every trial, every tick
     command = np.zeros((T, n, STATE_DIM))

@@ -8,7 +8,8 @@ f_upper(k+10) is the upper layer's held target (:class:`~efb_pin.hierarchy.upper
 ReplayedUpperLayer`), f_upper(k+1) its state one network step ahead, and f̂(k+1) the lower
 layer's predicted follower state. Which prediction f̂(k+1) is, the paper does not say: at the
 moment the input for step k is formed, the only prediction FOR time k+1 is the one this very
-call will make. Three readings are offered (:data:`READINGS`) and recorded with every result:
+call will make. Three readings are offered (:data:`~efb_pin.run_settings.READINGS`) and recorded
+with every result:
 
 * ``"previous"`` (default): the error of the previous call's prediction, for the same instant
   as the upper state it is compared with: f_upper(k) − f̂(k), f̂(k) made at step k−1. One
@@ -19,7 +20,9 @@ call will make. Three readings are offered (:data:`READINGS`) and recorded with 
   (the paper's indices exactly, same instant) corrects the input of a second call whose
   output is used. Two calls per step; an LSTM's state is advanced by the second only.
 
-The correction acts on the channels the lower layer was trained with (its upper content). The
+The law on the error — the paper's proportional one with g = 1, or PI / PID — is a
+:class:`~efb_pin.run_settings.FeedbackLaw`. The correction acts on the channels the lower
+layer was trained with (its upper content). The
 network is trained without feedback (the paper: "the learning process does not include an
 error feedback mechanism").
 """
@@ -30,66 +33,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .._checks import check_instance
 from ..errors import InvalidInput, check_choice
+from ..run_settings import READINGS, FeedbackLaw
 from .upper_layer import ReplayedUpperLayer
 
-__all__ = ["LAWS", "READINGS", "ErrorFeedback", "FeedbackLaw", "correction_spectrum"]
-
-READINGS = ("previous", "literal", "two_pass")
-"""Readings of the prediction f̂(k+1) in the paper's formula (see the module docstring)."""
-
-LAWS = ("p", "pi", "pid")
-"""Feedback laws on the error e_k: the paper's proportional one, and PI / PID."""
-
-
-@dataclass(frozen=True)
-class FeedbackLaw:
-    """The control law turning the error e_k = f_upper − f̂ (per channel) into the correction.
-
-    Discrete, on network steps of ``ts`` seconds (0.02 s)::
-
-        P:    c_k = kp·e_k                                    (the paper: kp = 1)
-        PI:   I_k = clamp(I_{k-1} + ts·e_k, ±windup·σ/ki),    c_k = kp·e_k + ki·I_k
-        PID:  D_k = a·D_{k-1} + (1 − a)·(e_k − e_{k-1})/ts,   a = exp(−ts·d_cutoff)
-              c_k = kp·e_k + ki·I_k + kd·D_k
-
-    The integral is clamped (anti-windup) so that ki·I never exceeds ``windup`` training
-    standard deviations σ of its channel; the derivative is low-passed at ``d_cutoff`` and
-    starts at zero (no kick at the first step).
-
-    Attributes:
-        law: one of :data:`LAWS`.  kp [-], ki [1/s], kd [s]: the gains.
-        windup: integral clamp in training standard deviations.
-        d_cutoff: derivative low-pass [rad/s].  ts: network period [s].
-    """
-
-    law: str = "p"
-    kp: float = 1.0
-    ki: float = 0.0
-    kd: float = 0.0
-    windup: float = 1.0
-    d_cutoff: float = 50.0
-    ts: float = 0.02
-
-    def __post_init__(self):
-        check_choice("feedback law", self.law, LAWS)
-        from .._checks import check_number
-
-        for name in ("kp", "ki", "kd"):
-            object.__setattr__(self, name, check_number(getattr(self, name), f"feedback {name}"))
-        for name in ("windup", "d_cutoff", "ts"):
-            object.__setattr__(self, name, check_number(getattr(self, name), f"feedback {name}",
-                                                        positive=True))
-        if self.law == "p" and (self.ki or self.kd):
-            raise InvalidInput(f"law 'p' takes no ki/kd (got ki={self.ki}, kd={self.kd}); use 'pi' or 'pid'")
-        if self.law == "pi" and self.kd:
-            raise InvalidInput(f"law 'pi' takes no kd (got kd={self.kd}); use 'pid'")
-
-    @property
-    def zero(self) -> bool:
-        """True when the law never corrects (all gains zero)."""
-        return self.kp == 0.0 and self.ki == 0.0 and self.kd == 0.0
-
+__all__ = ["ErrorFeedback", "FeedbackStep", "correction_spectrum"]
 
 @dataclass
 class FeedbackStep:
@@ -116,12 +65,11 @@ class ErrorFeedback:
 
     Args:
         upper: the replayed upper layer (its channels are those of the lower layer).
-        reading: one of :data:`READINGS`.
-        gain: g, the gain on the error (1 in the paper). 0, or ``enabled=False``, gives the
-            conventional hierarchical model (the input is f_upper(k+10) alone).
+        reading: one of :data:`~efb_pin.run_settings.READINGS`.
+        law: the :class:`~efb_pin.run_settings.FeedbackLaw` on the error (default: the
+            paper's, P with gain g = kp = 1). A law of zero gains, or ``enabled=False``,
+            gives the conventional hierarchical model (the input is f_upper(k+10) alone).
         enabled: apply the correction.
-        law: a :class:`FeedbackLaw` for PI / PID (its ``kp`` replaces ``gain``); None: the
-            paper's proportional law with ``gain``.
         scale: (n_upper,) training standard deviations of the channels (the PI/PID
             anti-windup clamp is in these units); needed for the "pi" and "pid" laws.
 
@@ -133,21 +81,15 @@ class ErrorFeedback:
         self,
         upper: ReplayedUpperLayer,
         reading: str = "previous",
-        gain: float = 1.0,
+        law: FeedbackLaw = FeedbackLaw(),  # noqa: B008 - frozen, never mutated
         enabled: bool = True,
-        law: FeedbackLaw | None = None,
         scale: np.ndarray | None = None,
     ):
-        from .._checks import check_number
-
         check_choice("reading", reading, READINGS)
-        gain = check_number(gain, "feedback gain")
-        if law is not None and not isinstance(law, FeedbackLaw):
-            raise InvalidInput(f"law must be a FeedbackLaw, got {type(law).__name__}")
+        check_instance(law, "law", FeedbackLaw, hint="; e.g. FeedbackLaw('p', kp=1.0)")
         self.upper = upper
         self.reading = reading
-        self.law = law if law is not None else FeedbackLaw("p", kp=float(gain))
-        self.gain = self.law.kp
+        self.law = law
         self.enabled = bool(enabled)
         self._channels = list(upper.channels)
         if self.law.law != "p":

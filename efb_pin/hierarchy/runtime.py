@@ -30,20 +30,18 @@ from ..dynamics.model import RobotModel
 from ..dynamics.whiteboard import Whiteboard
 from ..episode import Recorder, follower_episode
 from ..errors import InvalidInput, SimulationDiverged
-from ..presets import COMMAND_MODES, CRANE_X7_RIG, ControlGains, RunSettings
+from ..presets import CRANE_X7_RIG, ControlGains
+from ..run_settings import RunSettings, UpperTiming
 from ..state import OMEGA, STATE_DIM, TAU, THETA, USED_JOINTS, ArmState, arm_state
-from .error_feedback import READINGS, ErrorFeedback
-from .upper_layer import ReplayedUpperLayer, UpperTiming
+from .error_feedback import ErrorFeedback
+from .upper_layer import ReplayedUpperLayer
 
-__all__ = ["COMMAND_MODES", "FEEDBACK_MODES", "RUNTIME_VERSION", "AutonomousRun", "RunSettings",
-           "run_autonomous"]
+__all__ = ["RUNTIME_VERSION", "AutonomousRun", "run_autonomous"]
 
 RUNTIME_VERSION = "1"
 """Identity of an autonomous run's computation (plant, control, runtime, metrics) for the
 study store's evaluation keys; ``tests/test_golden.py`` pins a short run so that a change of
 behaviour cannot keep the version by accident."""
-
-FEEDBACK_MODES = READINGS
 
 
 @dataclass

@@ -14,11 +14,12 @@ import numpy as np
 from ..dynamics.model import RobotModel, load_crane_x7
 from ..dynamics.whiteboard import Whiteboard
 from ..errors import InvalidInput
-from ..presets import ControlGains, RunSettings
+from ..presets import ControlGains
 from ..recording import Demonstration
+from ..run_settings import RunSettings, UpperTiming
 from ..state import LOCKED_JOINT, USED_JOINTS
 from .error_feedback import ErrorFeedback
-from .upper_layer import ReplayedUpperLayer, UpperTiming
+from .upper_layer import ReplayedUpperLayer
 
 __all__ = ["TrialSetup", "trial_setup"]
 
@@ -49,10 +50,8 @@ class TrialSetup:
     def feedback(self) -> ErrorFeedback:
         """A fresh error feedback for one trial."""
         s, lower = self.settings, self.lower
-        law = s.law()
-        scale = None if law.law == "p" else lower.normalizer.f_std[list(lower.upper_channels)]
-        return ErrorFeedback(self.upper, s.feedback_mode, s.feedback_gain, s.feedback, law=law,
-                             scale=scale)
+        scale = None if s.law.law == "p" else lower.normalizer.f_std[list(lower.upper_channels)]
+        return ErrorFeedback(self.upper, s.reading, s.law, s.feedback, scale=scale)
 
     def start(self, seed: int) -> tuple[np.ndarray, int]:
         """A trial's initial joint angles [rad], (7,), and its plant's seed, from its seed."""

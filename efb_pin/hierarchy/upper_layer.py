@@ -7,8 +7,11 @@ upper layer supplies
 * f_upper(k+1): its state one network step ahead, updated every step (used only by the
   error feedback, :mod:`efb_pin.hierarchy.error_feedback`).
 
-:class:`UpperTiming` makes the "10" and the "every ten steps" explicit settings: the horizon
-H and the refresh period R, both in network steps. At network step j the held target is
+:class:`~efb_pin.run_settings.UpperTiming` makes the "10" and the "every ten steps" explicit
+settings: the horizon H and the refresh period R, both in network steps (the timing is run
+data, kept with the other run settings in :mod:`efb_pin.run_settings`, which also names the
+timings of :data:`~efb_pin.run_settings.TIMINGS` and computes the held targets' indices,
+:func:`~efb_pin.run_settings.held_target_indices`). At network step j the held target is
 
     f_upper(R·⌊j/R⌋ + H)          (clamped at the last step of the recording)
 
@@ -24,84 +27,14 @@ demonstration recorded in advance (the paper does the same), :class:`ReplayedUpp
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
-
 import numpy as np
 
-from ..errors import InvalidInput, check_choice
+from ..errors import InvalidInput
 from ..recording import Demonstration
+from ..run_settings import UpperTiming, get_timing
 from ..state import arm_state
 
-__all__ = ["TIMINGS", "ReplayedUpperLayer", "UpperTiming", "get_timing", "held_target_indices"]
-
-
-@dataclass(frozen=True)
-class UpperTiming:
-    """When the upper layer's target is taken, in network steps (20 ms each).
-
-    Attributes:
-        horizon: H, how far ahead the target lies [network steps] (paper: 10 = 200 ms).
-        refresh: R, how often the target is renewed [network steps] (paper: 10 = 200 ms;
-            1 = a sliding horizon).
-    """
-
-    horizon: int = 10
-    refresh: int = 10
-
-    def __post_init__(self) -> None:
-        from .._checks import MAX_TIMING_STEPS, short_repr
-
-        for name in ("horizon", "refresh"):
-            v = getattr(self, name)
-            # at most MAX_TIMING_STEPS: 200 s, ten times the longest recording
-            if (isinstance(v, bool) or not isinstance(v, (int, np.integer))
-                    or not 1 <= v <= MAX_TIMING_STEPS):
-                raise InvalidInput(f"UpperTiming.{name}={short_repr(v)} must be an int from 1 to "
-                                   f"{MAX_TIMING_STEPS} (network steps)")
-            object.__setattr__(self, name, int(v))
-
-    @property
-    def name(self) -> str:
-        """``"paper"`` (H = R = 10), ``"sliding"`` (H = 10, R = 1), ``"next-step"``
-        (H = R = 1), otherwise ``"H{h}R{r}"``."""
-        for name, t in TIMINGS.items():
-            if (t.horizon, t.refresh) == (self.horizon, self.refresh):
-                return name
-        return f"H{self.horizon}R{self.refresh}"
-
-    def to_dict(self) -> dict:
-        return asdict(self)
-
-    @classmethod
-    def from_dict(cls, d: dict) -> UpperTiming:
-        if not isinstance(d, dict) or set(d) != {"horizon", "refresh"}:
-            raise InvalidInput(f"an UpperTiming needs exactly the keys horizon, refresh; got {d!r}")
-        return cls(**d)
-
-
-TIMINGS: dict[str, UpperTiming] = {
-    "paper": UpperTiming(10, 10),
-    "sliding": UpperTiming(10, 1),
-    "next-step": UpperTiming(1, 1),
-}
-"""Named timings: the paper's, its sliding variant, and the next-step ablation."""
-
-
-def get_timing(name_or_timing: str | UpperTiming) -> UpperTiming:
-    """An :class:`UpperTiming` from a name of :data:`TIMINGS` (or passed through)."""
-    if isinstance(name_or_timing, UpperTiming):
-        return name_or_timing
-    check_choice("timing", name_or_timing, TIMINGS)
-    return TIMINGS[name_or_timing]
-
-
-def held_target_indices(n_steps: int, timing: UpperTiming, last: int) -> np.ndarray:
-    """Indices ``min(R·⌊j/R⌋ + H, last)`` of the upper layer's target for j = 0..n_steps-1.
-
-    Returns an int64 array (n_steps,). ``last`` is the last valid network-step index.
-    """
-    j = np.arange(int(n_steps), dtype=np.int64)
-    return np.minimum(timing.refresh * (j // timing.refresh) + timing.horizon, int(last))
+__all__ = ["ReplayedUpperLayer"]
 
 
 class ReplayedUpperLayer:
@@ -111,7 +44,8 @@ class ReplayedUpperLayer:
         recording: the bilateral demonstration whose follower states are replayed.
         channels: indices of the 18-channel follower state the lower layer was trained with
             (its upper-layer content: θ, θ and θ̇, or θ, θ̇ and τ).
-        timing: :class:`UpperTiming` (or a name of :data:`TIMINGS`).
+        timing: :class:`~efb_pin.run_settings.UpperTiming` (or a name of
+            :data:`~efb_pin.run_settings.TIMINGS`).
         stride: 2 ms samples per network step (10).
 
     Network step j is the recording's 2 ms sample ``stride·j`` (the runtime calls the network

@@ -15,7 +15,7 @@ Recipe (:class:`~efb_pin.presets.Recipe`, the paper's values as defaults):
    follower state and ``upper_j`` the chosen channels (:data:`UPPER_CONTENTS`) of the raw
    follower state at the upper layer's held target ``min(R·⌊j/R⌋ + H, L)`` of the SAME
    shifted sequence (H = ``Recipe.horizon``, R = ``Recipe.refresh`` network steps, L its
-   last step; :func:`~efb_pin.hierarchy.upper_layer.held_target_indices`) — exactly what the
+   last step; :func:`~efb_pin.run_settings.held_target_indices`) — exactly what the
    runtime's replayed upper layer gives at network step ``j`` (the paper: f_upper(k+10),
    updated every ten steps). Target ``[f_{j+1}, l_{j+1}]`` from the low-passed data. The
    last coarse step has no target and is dropped.
@@ -41,7 +41,7 @@ from .._checks import check_array, check_items
 from ..control.filters import offline_lowpass
 from ..recording import Demonstration
 from ..errors import InvalidInput, check_choice
-from ..hierarchy.upper_layer import held_target_indices
+from ..run_settings import held_target_indices
 from ..presets import Recipe
 from ..state import STATE_DIM, USED_JOINTS, arm_state
 

@@ -23,13 +23,13 @@ from ..evaluation.metrics import markdown_table
 from ..evaluation.novelty import novelty
 from . import plots
 from .plots import FONT, INK_RGB, REFERENCE_RGB
-from .spec import _FAULT_DEFAULTS
+from .spec import FAULT_DEFAULTS
 from .stats import paired_effect
 from .tasks import taught
 
 __all__ = ["extra_figures", "extra_tables", "novelty_by_char"]
 
-_EXTRA_KEYS = ("law", "ki", "kd", *_FAULT_DEFAULTS)
+_EXTRA_KEYS = ("law", "ki", "kd", *FAULT_DEFAULTS)
 
 
 def _plain(run: dict) -> bool:
@@ -52,7 +52,7 @@ def _gain_sweep(name: str, docs: list[dict]):
     if len(gains) < 3:
         return None
     other = [d for d in docs if d["run"]["feedback"] and d["run"].get("law", "p") != "p"
-             and not any(k in d["run"] for k in _FAULT_DEFAULTS)]
+             and not any(k in d["run"] for k in FAULT_DEFAULTS)]
     nets = plots.ordered(d["training"]["network"] for d in docs)
     chars = plots.ordered(d["character"] for d in docs)
     fig = plots.figure(3.2 * len(chars), 5.0)

@@ -27,7 +27,7 @@ import numpy as np
 
 from .._io import write_text_atomic
 from ..evaluation.metrics import markdown_table
-from .spec import _FAULT_DEFAULTS, _fault_labels
+from .spec import FAULT_DEFAULTS, run_label
 from .beyond import extra_tables
 from .stats import paired_effect, pooled
 from .tasks import taught
@@ -44,12 +44,7 @@ _EFFECTS = (("iou_2mm", "ΔIoU 2 mm", "{:+.3f}"), ("angular_mse", "Δangular MSE
 
 
 def _run_label(run: dict) -> str:
-    s = "w/o" if not run["feedback"] else f"w/ {run['reading']} g={run['gain']:g}"
-    if run["feedback"] and run.get("law", "p") != "p":
-        s += f" {run['law'].upper()} ki={run['ki']:g}" + (
-            f" kd={run['kd']:g}" if run["law"] == "pid" else "")
-    s += "".join(f" {lab}" for lab in _fault_labels(run))
-    return s if run.get("timing", "train") == "train" else f"{s} [run {run['timing']}]"
+    return run_label(run, timing_prefix="run ")
 
 
 def _row_key(doc: dict) -> tuple:
@@ -94,7 +89,7 @@ def cell_rows(docs: list[dict]) -> list[dict]:
             }
         if run["feedback"]:
             # the baseline: no feedback, same run timing and the same faults
-            faults = {k: run[k] for k in _FAULT_DEFAULTS if k in run}
+            faults = {k: run[k] for k in FAULT_DEFAULTS if k in run}
             base_run = json.dumps({"feedback": False, "reading": "previous", "gain": 1.0,
                                    "timing": run.get("timing", "train"), **faults},
                                   sort_keys=True)

@@ -47,7 +47,7 @@ and the whole study at most 10,000 trainings and 1,000,000 trials.
 from __future__ import annotations
 
 import tomllib
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 
 from ..operator.characters import SUPPORTED_CHARACTERS
@@ -63,12 +63,12 @@ from .._checks import (
     short_repr,
 )
 from ..errors import InvalidInput, check_choice
-from ..hierarchy.error_feedback import READINGS
-from ..hierarchy.upper_layer import TIMINGS
 from ..learning.dataset import UPPER_CONTENTS
 from ..learning.models import MODEL_KINDS
+from ..run_settings import READINGS, TIMINGS, FeedbackLaw, RunSettings, get_timing
 
-__all__ = ["PRESETS", "Part", "RunVariant", "StudySpec", "load_spec"]
+__all__ = ["FAULT_DEFAULTS", "PRESETS", "Part", "RunVariant", "StudySpec", "fault_labels",
+           "load_spec", "run_label"]
 
 PRECISIONS = ("float32",)
 
@@ -106,92 +106,137 @@ def _list(name: str, v, choices=None, kind=str) -> tuple:
     return tuple(out)
 
 
-_FAULT_DEFAULTS = {"noise_scale": 1.0, "push_force": 0.0, "push_duration": 0.1,
-                   "board_offset": 0.0, "torque_scale": 1.0}
-
-
-def _fault_labels(run: dict) -> list[str]:
-    """Short labels of a run's faults (for tables), e.g. ``push 5 N``, ``noise ×10``."""
-    out = []
-    if run.get("push_force", 0.0):
-        out.append(f"push {run['push_force']:g} N/{1000 * run.get('push_duration', 0.1):g} ms")
-    if run.get("noise_scale", 1.0) != 1.0:
-        out.append(f"noise ×{run['noise_scale']:g}")
-    if run.get("board_offset", 0.0):
-        out.append(f"board {1000 * run['board_offset']:+g} mm")
-    if run.get("torque_scale", 1.0) != 1.0:
-        out.append(f"torque ×{run['torque_scale']:g}")
-    return out
+_RUN = RunSettings()  # the defaults a run variant starts from
 
 
 @dataclass(frozen=True)
 class RunVariant:
-    """One way of running a trained lower layer (a column of a table).
+    """One way of running a trained lower layer (a column of a table): the run settings a
+    study varies, spelled as :class:`~efb_pin.run_settings.RunSettings` spells them, with
+    their defaults.
 
     Attributes:
-        feedback: apply the error feedback.
-        reading: the reading of f̂(k+1) (:data:`~efb_pin.hierarchy.error_feedback.READINGS`).
-        gain: feedback gain g.
+        feedback: apply the error feedback. Without it the reading and the law are set to
+            their defaults (:class:`~efb_pin.run_settings.RunSettings` does the same), so
+            variants without feedback that differ only there are one variant, run once.
+        reading: the reading of f̂(k+1) (:data:`~efb_pin.run_settings.READINGS`).
+        law: the :class:`~efb_pin.run_settings.FeedbackLaw` (the paper's P law with gain g =
+            ``law.kp`` = 1 by default; PI and PID).
         timing: ``"train"`` (the network's own training timing) or a name of
-            :data:`~efb_pin.hierarchy.upper_layer.TIMINGS` (the upper layer's timing at run time).
-        law: ``"p"`` (the paper's proportional law, kp = ``gain``), ``"pi"`` or ``"pid"``.
-        ki, kd: integral [1/s] and derivative [s] gains of a PI/PID law.
-        noise_scale: encoder noise × this (1: the default 2e-4 rad).
+            :data:`~efb_pin.run_settings.TIMINGS` (the upper layer's timing at run time).
+        noise_scale: encoder noise × this (1: the run settings' ``angle_noise``).
         push_force, push_duration: a push at the pen tip [N] for [s], mid-stroke.
         board_offset: the board moved along its normal [m] (+ toward the pen).
         torque_scale: the servos' torque limits × this.
+
+    In a TOML file (and :meth:`to_dict`, whose dict keys the stored evaluations) the law is
+    written flat: ``gain`` (its kp), and ``law``, ``ki``, ``kd`` for a PI/PID law.
     """
 
-    feedback: bool = True
-    reading: str = "previous"
-    gain: float = 1.0
+    feedback: bool = _RUN.feedback
+    reading: str = _RUN.reading
+    law: FeedbackLaw = _RUN.law
     timing: str = "train"
-    law: str = "p"
-    ki: float = 0.0
-    kd: float = 0.0
     noise_scale: float = 1.0
-    push_force: float = 0.0
-    push_duration: float = 0.1
-    board_offset: float = 0.0
-    torque_scale: float = 1.0
+    push_force: float = _RUN.push_force
+    push_duration: float = _RUN.push_duration
+    board_offset: float = _RUN.board_offset
+    torque_scale: float = _RUN.torque_scale
 
     def __post_init__(self):
-        if not isinstance(self.feedback, bool):
-            raise InvalidInput(f"run.feedback={self.feedback!r} must be true or false")
-        check_choice("run.reading", self.reading, READINGS)
         check_choice("run.timing", self.timing, ("train", *TIMINGS))
-        object.__setattr__(self, "gain", check_number(self.gain, "run.gain"))
-        from ..hierarchy.error_feedback import FeedbackLaw
+        object.__setattr__(self, "noise_scale",
+                           check_number(self.noise_scale, "run.noise_scale", minimum=0))
+        s = self.settings()  # checks the rest as the run settings do ...
+        for name in ("feedback", "reading", "law", *FAULT_DEFAULTS.keys() - {"noise_scale"}):
+            object.__setattr__(self, name, getattr(s, name))  # ... and takes their normal form
 
-        law = FeedbackLaw(self.law, kp=self.gain, ki=self.ki, kd=self.kd)  # validates
-        object.__setattr__(self, "ki", law.ki)
-        object.__setattr__(self, "kd", law.kd)
-        for name, kw in (("noise_scale", {"minimum": 0}), ("push_force", {"minimum": 0}),
-                         ("push_duration", {"minimum": 0}), ("board_offset", {}),
-                         ("torque_scale", {"positive": True})):
-            object.__setattr__(self, name, check_number(getattr(self, name), f"run.{name}", **kw))
+    def settings(self) -> RunSettings:
+        """The :class:`~efb_pin.run_settings.RunSettings` of this variant."""
+        kw = {}
+        if self.timing != "train":
+            t = get_timing(self.timing)
+            kw = {"horizon": t.horizon, "refresh": t.refresh}
+        return RunSettings(feedback=self.feedback, reading=self.reading, law=self.law,
+                           angle_noise=_RUN.angle_noise * self.noise_scale,
+                           push_force=self.push_force, push_duration=self.push_duration,
+                           board_offset=self.board_offset, torque_scale=self.torque_scale, **kw)
 
     @property
     def label(self) -> str:
         """Short label: ``w/o`` or ``w/ previous g=1`` (plus the law and the timing when they
         are not the paper's / the network's)."""
-        s = "w/o" if not self.feedback else f"w/ {self.reading} g={self.gain:g}"
-        if self.feedback and self.law != "p":
-            s += f" {self.law.upper()} ki={self.ki:g}" + (f" kd={self.kd:g}" if self.law == "pid" else "")
-        s += "".join(f" {lab}" for lab in _fault_labels(asdict(self)))
-        return s if self.timing == "train" else f"{s} [{self.timing}]"
+        return run_label(self.to_dict())
 
     def to_dict(self) -> dict:
-        """The fields; the law's only when it is not the paper's P, so that P variants keep
-        the keys (and stored evaluations) they had before PI/PID existed."""
-        d = asdict(self)
-        if self.law == "p":
-            for k in ("law", "ki", "kd"):
-                d.pop(k)
-        for k, default in _FAULT_DEFAULTS.items():  # likewise the faults, when there are none
-            if d[k] == default:
-                d.pop(k)
+        """The TOML layout: ``feedback``, ``reading``, ``gain``, ``timing``; the law's name and
+        ki, kd only when it is not the paper's P, and the faults only where they are not the
+        defaults, so that every variant keeps the keys (and stored evaluations) it had before
+        PI/PID and the faults existed."""
+        law = self.law
+        d = {"feedback": self.feedback, "reading": self.reading, "gain": law.kp,
+             "timing": self.timing}
+        if law.law != "p":
+            d.update(law=law.law, ki=law.ki, kd=law.kd)
+        d.update(law.extras())
+        d.update({k: getattr(self, k) for k, default in FAULT_DEFAULTS.items()
+                  if getattr(self, k) != default})
         return d
+
+    @classmethod
+    def from_dict(cls, d: dict, where: str = "run") -> RunVariant:
+        """Inverse of :meth:`to_dict` (a ``[[part.run]]`` table; every key optional)."""
+        known = [f.name for f in fields(cls) if f.name != "law"] + list(_LAW_KEYS)
+        if not isinstance(d, dict) or set(d) - set(known):
+            raise InvalidInput(f"{where} {d!r} must be a table with keys among {sorted(known)}")
+        d = dict(d)
+        if "gain" in d:
+            check_number(d["gain"], "run.gain")
+        if "reading" in d:
+            check_choice("run.reading", d["reading"], READINGS)
+        law = {name: d.pop(key) for key, name in _LAW_KEYS.items() if key in d}
+        return cls(law=FeedbackLaw(**law), **d)
+
+
+#: The faults of a run variant and their defaults (a variant's dict names a fault only where
+#: it differs from its default).
+FAULT_DEFAULTS: dict[str, float] = {
+    f.name: f.default for f in fields(RunVariant)
+    if f.name in ("noise_scale", "push_force", "push_duration", "board_offset", "torque_scale")
+}
+
+#: A variant's dict keys of its law -> the FeedbackLaw attributes.
+_LAW_KEYS = {"gain": "kp", "law": "law", "ki": "ki", "kd": "kd",
+             **{name: name for name in ("windup", "d_cutoff", "ts")}}
+
+
+def fault_labels(run: dict) -> list[str]:
+    """Short labels of a run's faults (for tables), e.g. ``push 5 N/100 ms``, ``noise ×10``,
+    from a variant's dict (:meth:`RunVariant.to_dict`)."""
+    f = {**FAULT_DEFAULTS, **{k: run[k] for k in FAULT_DEFAULTS if k in run}}
+    out = []
+    if f["push_force"] != FAULT_DEFAULTS["push_force"]:
+        out.append(f"push {f['push_force']:g} N/{1000 * f['push_duration']:g} ms")
+    if f["noise_scale"] != FAULT_DEFAULTS["noise_scale"]:
+        out.append(f"noise ×{f['noise_scale']:g}")
+    if f["board_offset"] != FAULT_DEFAULTS["board_offset"]:
+        out.append(f"board {1000 * f['board_offset']:+g} mm")
+    if f["torque_scale"] != FAULT_DEFAULTS["torque_scale"]:
+        out.append(f"torque ×{f['torque_scale']:g}")
+    return out
+
+
+def run_label(run: dict, timing_prefix: str = "") -> str:
+    """The label of a variant's dict: ``w/o`` or ``w/ previous g=1``, then the law when it
+    is not the paper's P, the faults, and ``[<timing_prefix><timing>]`` when the timing is
+    not the network's own."""
+    s = "w/o" if not run["feedback"] else f"w/ {run['reading']} g={run['gain']:g}"
+    if run["feedback"] and run.get("law", "p") != "p":
+        s += f" {run['law'].upper()} ki={run['ki']:g}" + (
+            f" kd={run['kd']:g}" if run["law"] == "pid" else "")
+    s += "".join(f" {lab}" for lab in fault_labels(run))
+    timing = run.get("timing", "train")
+    return s if timing == "train" else f"{s} [{timing_prefix}{timing}]"
 
 
 @dataclass(frozen=True)
@@ -222,9 +267,9 @@ class Part:
         runs = tuple(self.runs)
         if not runs or not all(isinstance(r, RunVariant) for r in runs):
             raise InvalidInput(f"part {self.name!r}: runs must be a non-empty list of run variants")
-        if len(set(runs)) != len(runs):
-            raise InvalidInput(f"part {self.name!r} lists a run variant twice")
-        object.__setattr__(self, "runs", runs)
+        # variants that are the same run (e.g. two without feedback that differ only in the
+        # gain they do not use) are one variant: run once, one row; the first is kept
+        object.__setattr__(self, "runs", tuple(dict.fromkeys(runs)))
         if self.recordings is not None:
             _int(f"part {self.name!r} recordings", self.recordings, 1, MAX_RECORDINGS)
         if self.trials is not None:
@@ -370,16 +415,8 @@ class StudySpec:
             if runs is not None:
                 if not isinstance(runs, list):
                     raise InvalidInput(f"{where}: part {p['name']!r}: run must be a list of tables")
-                rv = []
-                run_keys = set(RunVariant.__dataclass_fields__)
-                for r in runs:
-                    if not isinstance(r, dict) or set(r) - run_keys:
-                        raise InvalidInput(
-                            f"{where}: part {p['name']!r}: run {r!r} must be a table with keys "
-                            f"among {sorted(run_keys)}"
-                        )
-                    rv.append(RunVariant(**r))
-                p["runs"] = tuple(rv)
+                p["runs"] = tuple(RunVariant.from_dict(r, f"{where}: part {p['name']!r}: run")
+                                  for r in runs)
             try:
                 parts.append(Part(**p))
             except TypeError as exc:

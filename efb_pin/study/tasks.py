@@ -31,7 +31,8 @@ from .._io import write_bytes_atomic, write_text_atomic
 from .._version import machine_info
 from .spec import RunVariant
 
-__all__ = ["TRIAL_SEED", "CollectTask", "EvalTask", "RecordTask", "TrainTask", "taught"]
+__all__ = ["TRIAL_SEED", "CollectTask", "EvalTask", "RecordTask", "TrainTask", "eval_key",
+           "taught"]
 
 TRIAL_SEED = 1000
 """Trial i of every cell uses seed TRIAL_SEED + i: without and with feedback are paired."""
@@ -167,8 +168,8 @@ class TrainTask:
         return f"train {self.network} [{self.content}] {self.timing} seed {self.seed}{on}"
 
     def recipe(self):
-        from ..hierarchy.upper_layer import get_timing
         from ..presets import Recipe
+        from ..run_settings import get_timing
 
         t = get_timing(self.timing)
         return Recipe(epochs=self.epochs, horizon=t.horizon, refresh=t.refresh)
@@ -230,20 +231,16 @@ class TrainTask:
         return float(recipe.epochs * (6 * params * n_train * length + 2 * params * n_val * length))
 
 
-def run_settings(run: RunVariant):
-    """The :class:`~efb_pin.hierarchy.runtime.RunSettings` of a run variant."""
-    from ..hierarchy.runtime import RunSettings
-    from ..hierarchy.upper_layer import get_timing
+def eval_key(train_key: str, recording_hash: str, run: RunVariant, trials: int) -> str:
+    """The store key of ``trials`` trials of run variant ``run`` of the training keyed
+    ``train_key`` on the recording of data hash ``recording_hash``
+    (:func:`~efb_pin.learning.dataset.data_hash`): 16 hex digits of the SHA-256 of those,
+    the variant's dict (:meth:`~efb_pin.study.spec.RunVariant.to_dict`), the trial seeds,
+    the document's version and the runtime's."""
+    from ..hierarchy.runtime import RUNTIME_VERSION
 
-    kw = {}
-    if run.timing != "train":
-        t = get_timing(run.timing)
-        kw = {"horizon": t.horizon, "refresh": t.refresh}
-    return RunSettings(feedback=run.feedback, feedback_mode=run.reading, feedback_gain=run.gain,
-                       feedback_law=run.law, feedback_ki=run.ki, feedback_kd=run.kd,
-                       angle_noise=RunSettings().angle_noise * run.noise_scale,
-                       push_force=run.push_force, push_duration=run.push_duration,
-                       board_offset=run.board_offset, torque_scale=run.torque_scale, **kw)
+    return _hash("eval", EVAL_VERSION, train_key, recording_hash, run.to_dict(), trials,
+                 TRIAL_SEED, RUNTIME_VERSION)
 
 
 def _stored_eval(js: Path) -> dict | None:
@@ -282,14 +279,12 @@ class EvalTask:
                 f"#{self.record.index} {self.run.label}")
 
     def key(self) -> str:
-        from ..hierarchy.runtime import RUNTIME_VERSION
         from ..learning.dataset import data_hash
 
         memo = ("eval", self)
         if memo not in _MEMO:
             rec = self.record.run()
-            _MEMO[memo] = _hash("eval", EVAL_VERSION, self.train.key(), data_hash([rec]),
-                                self.run.to_dict(), self.trials, TRIAL_SEED, RUNTIME_VERSION)
+            _MEMO[memo] = eval_key(self.train.key(), data_hash([rec]), self.run, self.trials)
         return _MEMO[memo]
 
     def paths(self) -> tuple[Path, Path]:
@@ -320,7 +315,7 @@ class EvalTask:
             raise RuntimeError(f"{self.label}: its training is not finished")
         lower = load_lower_layer(run_dir)
         rec = self.record.run()
-        settings = run_settings(self.run)
+        settings = self.run.settings()
         t0 = time.perf_counter()
         # the trials in lockstep: each equal to its one-at-a-time twin bit for bit
         # (tests/test_batch.py), a few times faster
