@@ -418,7 +418,7 @@ def test_the_snippet_uses_first_hand_public_names():
               and node.value.id == "efb_pin"):
             imported.append(node.attr)
     assert imported and set(imported) <= set(efb_pin.__all__), set(imported) - set(efb_pin.__all__)
-    assert "RunSettings" in imported and "evaluate" in imported
+    assert {"RunSettings", "FeedbackLaw", "evaluate"} <= set(imported)
     comments = re.findall(r"#.*", _snippet())
     for name in re.findall(r"efb_pin\.(\w+)", " ".join(comments)):
         assert name in efb_pin.__all__, name
@@ -441,11 +441,11 @@ def test_the_snippet_runs(tmp_path, monkeypatch, capsys):
     monkeypatch.setattr(train, "train_lower_layer", short)
     monkeypatch.chdir(tmp_path)
     exec(compile(_snippet(), "README.md", "exec"), {"__name__": "readme_snippet"})
-    lines = [line for line in capsys.readouterr().out.splitlines() if line.strip()]
-    assert [line.split()[0] for line in lines] == ["False", "True"]  # without, with feedback
-    for line in lines:
-        iou, mse = (float(x) for x in line.split()[1:])
-        assert 0.0 <= iou <= 1.0 and 0.0 < mse < 1.0
+    lines = [line.rsplit(maxsplit=2) for line in capsys.readouterr().out.splitlines()
+             if line.strip()]
+    assert [name for name, _, _ in lines] == ["without", "with", "with PI"]
+    for _, iou, mse in lines:
+        assert 0.0 <= float(iou) <= 1.0 and 0.0 < float(mse) < 1.0
     assert (tmp_path / "data" / "A.h5").is_file() and (tmp_path / "runs" / "mlp").is_dir()
 
 
