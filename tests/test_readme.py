@@ -501,18 +501,22 @@ def test_every_option_the_readme_names_exists():
     assert not bad, f"options no program has: {bad}"
 
 
-def test_every_command_line_in_the_readme_parses():
-    """Each ``efb-pin ...`` line of the README's shell blocks is accepted by the command's
-    parser (no option the program does not have)."""
+def test_every_command_line_in_the_documents_parses():
+    """Each ``efb-pin ...`` line of the shell blocks of the README and docs/*.md is accepted
+    by the command's parser (no option or value the program does not have)."""
     from efb_pin.cli import build_parser
 
-    readme = _read(ROOT / "README.md")
-    lines = [line.split("  #")[0] for block in re.findall(r"```bash\n(.*?)```", readme, re.S)
-             for line in block.splitlines() if line.startswith("efb-pin ")]
-    assert len(lines) >= 6
+    lines = {}
+    for path in _tool().documents(ROOT):
+        for block in re.findall(r"```bash\n(.*?)```", _read(path), re.S):
+            for line in block.splitlines():
+                if line.startswith("efb-pin "):
+                    lines[line.split("  #")[0]] = path.name
+    assert sum(name == "README.md" for name in lines.values()) >= 6
+    assert sum(name == "reference.md" for name in lines.values()) >= 5
     parser = build_parser()
-    for line in lines:
+    for line, name in lines.items():
         try:
             parser.parse_args(shlex.split(line)[1:])
         except SystemExit as exc:
-            raise AssertionError(f"the README's command does not parse: {line}") from exc
+            raise AssertionError(f"{name}: the command does not parse: {line}") from exc
