@@ -74,7 +74,7 @@ PRECISIONS = ("float32",)
 
 
 #: The most demonstrations of a character a study collects to teach it: the upper-layer
-#: recordings are the same collection's indices 100, 101, ... (``study.cache.UPPER_INDEX``),
+#: recordings are the same collection's indices 100, 101, ... (``study.store.UPPER_INDEX``),
 #: so more would teach the network the very recordings it is then evaluated on.
 MAX_STUDY_DEMOS = 100
 

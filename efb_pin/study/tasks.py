@@ -69,16 +69,16 @@ class CollectTask:
         return f"collect {self.char} x{self.n_demos}"
 
     def done(self) -> bool:
-        from . import store as cache
+        from . import store
 
-        return cache.demonstrations_path(self.char, self.n_demos, self.seed).exists()
+        return store.demonstrations_path(self.char, self.n_demos, self.seed).exists()
 
     def run(self):
-        from . import store as cache
+        from . import store
 
-        path = str(cache.demonstrations_path(self.char, self.n_demos, self.seed))
+        path = str(store.demonstrations_path(self.char, self.n_demos, self.seed))
         if path not in _MEMO:  # tasks ask for the same data many times: load it once
-            _MEMO[path] = cache.demonstrations(self.char, self.n_demos, self.seed, progress=False)
+            _MEMO[path] = store.demonstrations(self.char, self.n_demos, self.seed, progress=False)
         return _MEMO[path]
 
 
@@ -95,16 +95,16 @@ class RecordTask:
         return f"record {self.char} #{self.index}"
 
     def done(self) -> bool:
-        from . import store as cache
+        from . import store
 
-        return cache.upper_recording_path(self.char, self.seed, self.index).exists()
+        return store.upper_recording_path(self.char, self.seed, self.index).exists()
 
     def run(self):
-        from . import store as cache
+        from . import store
 
-        path = str(cache.upper_recording_path(self.char, self.seed, self.index))
+        path = str(store.upper_recording_path(self.char, self.seed, self.index))
         if path not in _MEMO:
-            _MEMO[path] = cache.upper_recording(self.char, self.seed, index=self.index)
+            _MEMO[path] = store.upper_recording(self.char, self.seed, index=self.index)
         return _MEMO[path]
 
 
@@ -176,16 +176,16 @@ class TrainTask:
 
     def status(self) -> tuple[Path | None, bool]:
         """``(run folder, finished?)``; (None, False) while its data is not collected."""
-        from . import store as cache
+        from . import store
 
         if self not in _MEMO:
             if not all(d.done() for d in self.data):
                 return None, False
-            _MEMO[self] = cache.training_status(
+            _MEMO[self] = store.training_status(
                 self.demos(), self.network, self.content, self.recipe(), self.seed, self.threads,
                 self.n_val_total)[0]
         run_dir = _MEMO[self]
-        return run_dir, cache.training_finished(run_dir, self.epochs)
+        return run_dir, store.training_finished(run_dir, self.epochs)
 
     def done(self) -> bool:
         return self.status()[1]
@@ -198,12 +198,12 @@ class TrainTask:
 
     def run(self) -> dict:
         """Train (or find) the lower layer; returns a summary of the run."""
-        from . import store as cache
+        from . import store
 
         t0 = time.perf_counter()
         was_done = self.done()
         demos = self.demos()
-        lower, run_dir = cache.lower_layer(
+        lower, run_dir = store.lower_layer(
             demos, self.network, self.content, seed=self.seed, progress=False,
             recipe=self.recipe(), threads=self.threads, n_val=self.n_val_total,
         )
