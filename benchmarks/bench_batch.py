@@ -11,7 +11,7 @@ What is measured, in one process:
   7, 0)``, from the study store if it is there; ``--untrained`` or a missing one: a fresh
   network, which costs the same per call). ``--sequential`` trials run one after another
   with :func:`~efb_pin.hierarchy.runtime.run_autonomous`, then ``--batch`` trials (seeds 0,
-  1, ...) in lockstep with :func:`~efb_pin.hierarchy.batch.run_batch`; the batched trials of
+  1, ...) in lockstep with :func:`~efb_pin.hierarchy.runtime.run_batch`; the batched trials of
   the sequential seeds are compared with them (max |Δθ|, and bit for bit);
 * the batched plant alone: ``--batch`` arms pressing the pen with 2 N, stepped by
   :class:`~efb_pin.dynamics.batch.BatchPlant` (ABA arm by arm, and by ``abaInParallel``),
@@ -57,8 +57,7 @@ from efb_pin.dynamics import (  # noqa: E402
     pen_jacobian,
 )
 from efb_pin.dynamics.batch import BatchPlant  # noqa: E402
-from efb_pin.hierarchy.batch import run_batch  # noqa: E402
-from efb_pin.hierarchy.runtime import run_autonomous  # noqa: E402
+from efb_pin.hierarchy.runtime import run_autonomous, run_batch  # noqa: E402
 from efb_pin.run_settings import RunSettings  # noqa: E402
 from efb_pin.recording import ArmRecord  # noqa: E402
 

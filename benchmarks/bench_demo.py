@@ -57,7 +57,7 @@ def main(argv=None) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         os.environ["EFB_PIN_CACHE"] = str(Path(tmp) / "store")
         from efb_pin import study
-        from efb_pin.hierarchy.batch import evaluate_batch
+        from efb_pin.evaluation.trials import evaluate_batch
         from efb_pin.run_settings import RunSettings
         from efb_pin.learning import Recipe, build_dataset, make_model, split_demonstrations
 

@@ -57,8 +57,7 @@ from torch import nn
 
 from efb_pin import study
 from efb_pin.evaluation.trials import trial_metrics
-from efb_pin.hierarchy.batch import run_batch
-from efb_pin.hierarchy.runtime import run_autonomous
+from efb_pin.hierarchy.runtime import run_autonomous, run_batch
 from efb_pin.run_settings import RunSettings
 from efb_pin.learning import (
     Recipe,

@@ -74,11 +74,11 @@ def run_study(
     The one training runs on ``threads`` torch threads (default: torch's own count, every
     physical core: a single training has the machine to itself; recorded in the store's key
     and the sidecar, so a training on another thread count is another entry). The trials run
-    in lockstep (:func:`~efb_pin.hierarchy.batch.evaluate_batch`, each trial the same bits as
+    in lockstep (:func:`~efb_pin.evaluation.trials.evaluate_batch`, each trial the same bits as
     run alone)."""
     import torch
 
-    from .hierarchy.batch import evaluate_batch
+    from .evaluation.trials import evaluate_batch
     from .run_settings import FeedbackLaw, RunSettings
 
     char = check_char(char)

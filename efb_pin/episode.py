@@ -14,11 +14,20 @@ period (2 ms) per :meth:`Episode.tick`:
 5. **command** — each controller's hybrid law gives the reference torque τ_ref;
 6. **plant step** — each plant advances one period under τ_ref (and its external torque).
 
+An arm may also be B arms in lockstep, the way :class:`~efb_pin.control.hybrid.
+HybridController` drives one arm or B: its plant a :class:`~efb_pin.dynamics.batch.
+BatchPlant` (or one :class:`~efb_pin.dynamics.plant.Plant` seen as a batch of one,
+:class:`PlantRows`), every signal (b, 7) for the b arms still running. A plant step that
+stops arms (they diverged) drops their rows from the controller and from the partner rule
+(its ``select``, if it has one); when none is left the episode ends.
+
 A :class:`Recorder` keeps what was sensed and commanded, row k = time k·dt; a
 :class:`TimingRecorder` records the same and adds up the wall time of each phase (the
-benchmarks time the library's tick this way). :func:`bilateral_episode` builds the leader and
-follower of a demonstration (:mod:`efb_pin.collect`), :func:`follower_episode` the
-follower of an autonomous run (:mod:`efb_pin.hierarchy.runtime`).
+benchmarks time the library's tick this way); a :class:`BatchRecorder` keeps the B arms'
+rows. :func:`bilateral_episode` builds the leader and follower of a demonstration
+(:mod:`efb_pin.collect`), :func:`follower_episode` one follower steered by a partner rule,
+:func:`follower_trials` the B followers of autonomous trials in lockstep
+(:mod:`efb_pin.hierarchy.runtime`).
 """
 
 from __future__ import annotations
@@ -32,38 +41,91 @@ from ._checks import check_instance, check_int, check_items, short_repr
 from ._stop import check_stop
 from .control.bilateral import BilateralController
 from .control.hybrid import HybridController
+from .dynamics.batch import BatchPlant
 from .dynamics.model import RobotModel
 from .dynamics.plant import MAX_PLANT_SEED, Plant
 from .dynamics.whiteboard import Whiteboard
-from .errors import InvalidInput
+from .errors import InvalidInput, SimulationDiverged
 from .presets import CRANE_X7_RIG, ControlGains
 from .state import N_JOINTS, ArmState
 
 __all__ = [
     "PHASES",
     "Arm",
+    "BatchRecorder",
     "Episode",
+    "PlantRows",
     "Recorder",
     "TimingRecorder",
     "bilateral_episode",
     "follower_episode",
+    "follower_trials",
 ]
 
 PHASES = ("recording", "hand", "encoders", "observers", "partner", "control law", "plant steps")
 """The phases of a tick, as a :class:`TimingRecorder` names them."""
 
-#: Partner rule: (tick k, the arms' sensed states) -> the state each arm is steered toward.
+#: Partner rule: (tick k, the arms' sensed states) -> the state each arm is steered toward
+#: (for B arms in lockstep, states of (b, 7) arrays; a ``select(keep)`` method, if it has
+#: one, is told which rows go on when arms stop).
 Partners = Callable[[int, Sequence[ArmState]], Sequence[ArmState]]
-#: External torques: (tick k, the arms) -> one joint torque [N·m] (nv,) or None per arm.
+#: External torques: (tick k, the arms) -> one joint torque [N·m] (nv,) or None per arm
+#: ((b, nv) for B arms in lockstep).
 Hand = Callable[[int, tuple["Arm", ...]], Sequence[np.ndarray | None]]
 
 
+class PlantRows:
+    """One :class:`~efb_pin.dynamics.plant.Plant` seen as a batch of one arm, as the
+    episode sees a :class:`~efb_pin.dynamics.batch.BatchPlant`: ``rows`` (the arm while it
+    runs, none after), ``diverged``, ``step`` returning the rows it stopped instead of
+    raising, ``ink_trace(0)``. The signals keep the single plant's shapes ((7,)), so its
+    controller is the one-arm controller and every number is the single plant's.
+
+    Args:
+        plant: the plant.
+    """
+
+    def __init__(self, plant: Plant):
+        check_instance(plant, "plant", Plant)
+        self.plant = plant
+        self.dt = plant.dt
+        self.n = 1
+        self.rows = np.arange(1)
+        self.diverged: list[SimulationDiverged | None] = [None]
+        self.measure = plant.measure
+
+    @property
+    def q(self) -> np.ndarray:
+        """True joint angles [rad], (nq,) (the single plant's, read-only)."""
+        return self.plant.q
+
+    def step(self, tau: np.ndarray, tau_ext: np.ndarray | None = None) -> np.ndarray:
+        """:meth:`Plant.step <efb_pin.dynamics.plant.Plant.step>`; returns the rows stopped
+        in this period: ``[0]`` when the plant diverged (kept in :attr:`diverged`), else none."""
+        try:
+            self.plant.step(tau, tau_ext)
+        except SimulationDiverged as exc:
+            self.diverged[0] = exc
+            self.rows = self.rows[:0]
+            return np.arange(1)
+        return self.rows[:0]
+
+    def ink_trace(self, arm: int = 0) -> tuple[np.ndarray, np.ndarray]:
+        """The plant's :meth:`~efb_pin.dynamics.plant.Plant.ink_trace` (``arm`` must be 0)."""
+        if arm != 0:
+            raise InvalidInput(f"arm={arm!r} is not one of the 1 arms")
+        return self.plant.ink_trace()
+
+
 class Arm:
-    """One arm of an episode: a name ("leader", "follower"), its plant and its controller."""
+    """One arm of an episode: a name ("leader", "follower"), its plant and its controller
+    (or B arms in lockstep: a :class:`~efb_pin.dynamics.batch.BatchPlant` or a
+    :class:`PlantRows`, and a controller of as many rows)."""
 
     __slots__ = ("name", "plant", "controller")
 
-    def __init__(self, name: str, plant: Plant, controller: HybridController):
+    def __init__(self, name: str, plant: Plant | BatchPlant | PlantRows,
+                 controller: HybridController):
         self.name = name
         self.plant = plant
         self.controller = controller
@@ -231,6 +293,55 @@ class TimingRecorder(Recorder):
         self.phase("recording")
 
 
+class BatchRecorder(Recorder):
+    """A :class:`Recorder` of B arms in lockstep per name (each arm's plant a batch: its
+    ``rows`` say which of the B are still running).
+
+    Args:
+        names, partners, nv: as for :class:`Recorder` (no board: a batch's ink is its
+            plant's ``ink_trace``).
+        batch: B, the arms per name.
+
+    Arrays, by key as for :class:`Recorder`, of shape (·, B, nv); row k of arm b holds what
+    it sensed and commanded at k·dt while it ran. :attr:`lengths` counts, per name, the rows
+    written of each of the B (a tick whose plant step stops an arm still has its row);
+    :meth:`trial` gives them.
+    """
+
+    def __init__(self, names: Sequence[str], batch: int, partners: bool = False,
+                 nv: int = N_JOINTS):
+        super().__init__(names, None, partners, nv)
+        self.batch = check_int(batch, "batch", 1)
+        self.arrays = {key: np.zeros((0, self.batch, nv)) for key in self.arrays}
+        self.lengths = {name: np.zeros(self.batch, dtype=np.int64) for name in self.names}
+        self._rows: list[np.ndarray | slice] = []
+        self._all = slice(None)
+        self._bind()
+
+    def trial(self, key: str, b: int) -> np.ndarray:
+        """The rows of ``key`` (``<arm>/<signal>``) written for arm ``b``, (n_b, nv)."""
+        return self.arrays[key][: self.lengths[key.split("/")[0]][b], b]
+
+    def begin(self, k, arms):
+        # the arms running in this tick (all of them: a slice, the cheaper index)
+        self._rows = [rows if len(rows) < self.batch else self._all
+                      for rows in (arm.plant.rows for arm in arms)]
+
+    def sensed(self, k, states):
+        for (theta, omega, tau), s, rows, name in zip(self._sensed, states, self._rows,
+                                                      self.names):
+            theta[k, rows], omega[k, rows], tau[k, rows] = s.theta, s.omega, s.tau
+            self.lengths[name][rows] = k + 1
+        self.n = k + 1
+
+    def commanded(self, k, partners, tau_refs):
+        for tau_ref, t, rows in zip(self._commanded, tau_refs, self._rows):
+            tau_ref[k, rows] = t
+        if self._partners is not None:
+            for (theta, omega, tau), p, rows in zip(self._partners, partners, self._rows):
+                theta[k, rows], omega[k, rows], tau[k, rows] = p.theta, p.omega, p.tau
+
+
 class _Unrecorded(Recorder):
     """The recorder of an episode given none: keeps nothing."""
 
@@ -286,6 +397,9 @@ class Episode:
                 f"the recorder is for arms {list(recorder.names)}, the episode has {list(names)}"
             )
         self.k = 0
+        self.finished = False  # every arm of a batch stopped: nothing left to run
+        # arms of B in lockstep (their plants have rows): their stopped rows are dropped
+        self._batched = tuple(hasattr(arm.plant, "rows") for arm in self.arms)
         # the tick's calls, looked up once (the tick runs 500 times a simulated second)
         self._measure = [arm.plant.measure for arm in self.arms]
         self._sense = [arm.controller.sense for arm in self.arms]
@@ -308,9 +422,11 @@ class Episode:
     def tick(self) -> None:
         """One control period for every arm (sense → partner → command → plant step), recorded.
 
-        Raises :class:`~efb_pin.errors.SimulationDiverged` from a plant step; the tick's
-        sensed and commanded row is recorded before the plants step. The recorder must
-        have room for the row: :meth:`run` makes it (or call ``recorder.reserve``).
+        Raises :class:`~efb_pin.errors.SimulationDiverged` from a plant step of one arm (a
+        batch records it and stops the arm: its rows are dropped, see the module
+        docstring); the tick's sensed and commanded row is recorded before the plants
+        step. The recorder must have room for the row: :meth:`run` makes it (or call
+        ``recorder.reserve``).
         """
         k, arms, rec = self.k, self.arms, self.recorder
         rec.begin(k, arms)
@@ -326,17 +442,38 @@ class Episode:
         tau_refs = [command(p.theta, p.omega, p.tau) for command, p in zip(self._command, partners)]
         rec.phase("control law")
         rec.commanded(k, partners, tau_refs)
-        for step, tau_ref, ext in zip(self._step, tau_refs, tau_ext):
-            step(tau_ref, ext)
+        for i, (step, tau_ref, ext) in enumerate(zip(self._step, tau_refs, tau_ext)):
+            if self._batched[i]:
+                rows = arms[i].plant.rows
+                stopped = step(tau_ref, ext)
+                if len(stopped):
+                    self._drop(arms[i], rows, stopped)
+            else:
+                step(tau_ref, ext)
         rec.phase("plant steps")
         self.k = k + 1
 
+    def _drop(self, arm: Arm, rows: np.ndarray, stopped: np.ndarray) -> None:
+        """The arms ``stopped`` of a batch (of those that ran, ``rows``) leave its controller
+        and the partner rule; with none left the episode is finished."""
+        keep = ~np.isin(rows, stopped)
+        if not keep.any():
+            self.finished = True
+            return
+        arm.controller.select(keep)
+        select = getattr(self.partners, "select", None)
+        if select is not None:
+            select(keep)
+
     def run(self, n_steps: int) -> Episode:
-        """``n_steps`` ticks (the recorder first makes room for them); returns the episode."""
+        """``n_steps`` ticks, or fewer if every arm of a batch stops before (the recorder
+        first makes room for them); returns the episode."""
         n_steps = int(n_steps)
         self.recorder.reserve(self.k + n_steps)
         tick = self.tick
         for i in range(n_steps):
+            if self.finished:
+                break
             if not i & 255:  # every 0.5 s of simulated time: a signal's stop (efb_pin._stop)
                 check_stop()
             tick()
@@ -425,5 +562,49 @@ def follower_episode(
                            f"{short_repr(partners)}")
     plant = Plant(robot, board, dt=gains.dt, substeps=substeps, q0=q0, seed=seed,
                   angle_noise=angle_noise)
+    control = HybridController(robot, gains, plant.measure())
+    return Episode((Arm("follower", plant, control),), partners, None, recorder)
+
+
+def follower_trials(
+    robot: RobotModel,
+    board: Whiteboard | None,
+    partners: Partners,
+    gains: ControlGains,
+    q0: np.ndarray,
+    seeds: Sequence[int],
+    substeps: int = 2,
+    angle_noise: float = 0.0,
+    aba: str = "loop",
+    recorder: Recorder | None = None,
+) -> Episode:
+    """B followers in lockstep under hybrid control, steered by ``partners`` (e.g. the lower
+    layer's :class:`~efb_pin.hierarchy.partner.LowerLayerPartner`): the trials of an
+    autonomous run, one arm called ``"follower"`` whose plant holds the B.
+
+    Args:
+        robot, board, gains, substeps, angle_noise: as for :func:`follower_episode`.
+        q0: Initial joint angles [rad], (B, nq).
+        seeds: The B plants' seeds (encoder offsets and noise).
+        aba: ABA of B > 1 arms (:data:`~efb_pin.dynamics.batch.ABA_MODES`).
+        recorder: Records the ticks (a :class:`BatchRecorder` of B, or None).
+
+    One trial runs on a :class:`~efb_pin.dynamics.plant.Plant` (:class:`PlantRows`), with
+    the one-arm controller; B > 1 on a :class:`~efb_pin.dynamics.batch.BatchPlant` with the
+    controller's batch axis, each row to the bit the single plant's (``aba="loop"``).
+    """
+    check_instance(robot, "robot", RobotModel, hint="; e.g. load_crane_x7()")
+    check_instance(gains, "gains", ControlGains, hint="; e.g. CRANE_X7_RIG")
+    check_instance(recorder, "recorder", Recorder, none=True)
+    if not callable(partners):
+        raise InvalidInput(f"partners must be a callable partners(k, states) -> states, got "
+                           f"{short_repr(partners)}")
+    seeds = list(seeds)
+    if len(seeds) == 1 and aba == "loop":
+        plant = PlantRows(Plant(robot, board, dt=gains.dt, substeps=substeps,
+                                q0=np.asarray(q0)[0], seed=seeds[0], angle_noise=angle_noise))
+    else:
+        plant = BatchPlant(robot, board, q0, seeds, dt=gains.dt, substeps=substeps,
+                           angle_noise=angle_noise, aba=aba)
     control = HybridController(robot, gains, plant.measure())
     return Episode((Arm("follower", plant, control),), partners, None, recorder)

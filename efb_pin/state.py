@@ -65,12 +65,20 @@ class ArmState:
 
     @classmethod
     def from_channels(cls, x: np.ndarray) -> ArmState:
-        """The all-joint state of an 18-channel f or l, (18,); the locked joint gets zeros."""
+        """The all-joint state of an 18-channel f or l, (..., 18) (e.g. (B, 18) for B arms in
+        lockstep): each part (..., 7), the locked joint zeros."""
         used = list(USED_JOINTS)
         parts = []
+        if np.ndim(x) == 1:  # one arm, every tick of a run: the plainest indexing
+            for part in (THETA, OMEGA, TAU):
+                full = np.zeros(N_JOINTS)
+                full[used] = x[part]
+                parts.append(full)
+            return cls(*parts)
+        x = np.asarray(x)
         for part in (THETA, OMEGA, TAU):
-            full = np.zeros(N_JOINTS)
-            full[used] = x[part]
+            full = np.zeros((*x.shape[:-1], N_JOINTS))
+            full[..., used] = x[..., part]
             parts.append(full)
         return cls(*parts)
 

@@ -192,17 +192,14 @@ def test_every_module_has_a_layer(graph):
     assert unplaced_modules(graph) == [], "place these modules in LAYERS"
 
 
-@pytest.mark.xfail(strict=True, reason="issue 24: the upper floors are being rebuilt to these rules")
 def test_no_import_runs_up_a_layer_or_across_siblings(graph):
     assert layer_violations(graph) == []
 
 
-@pytest.mark.xfail(strict=True, reason="issue 24: the upper floors are being rebuilt to these rules")
 def test_no_import_circle(graph):
     assert import_circles(graph) == []
 
 
-@pytest.mark.xfail(strict=True, reason="issue 24: the upper floors are being rebuilt to these rules")
 def test_no_private_name_crosses_a_module():
     found = []
     for path in sorted((ROOT / PACKAGE).rglob("*.py")):

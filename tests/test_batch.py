@@ -13,8 +13,8 @@ import torch
 from efb_pin.dynamics import Plant, Whiteboard, load_crane_x7, pen_jacobian
 from efb_pin.dynamics.batch import BatchPlant
 from efb_pin.errors import InvalidInput
-from efb_pin.hierarchy.batch import evaluate_batch, run_batch
-from efb_pin.hierarchy.runtime import run_autonomous
+from efb_pin.evaluation.trials import evaluate_batch
+from efb_pin.hierarchy.runtime import run_autonomous, run_batch
 from efb_pin.run_settings import RunSettings
 from efb_pin.learning import LowerLayer, Recipe, fit_normalizer, make_model
 from efb_pin.recording import ArmRecord

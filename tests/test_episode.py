@@ -84,3 +84,95 @@ def test_the_state_layout_and_its_inverse():
         np.testing.assert_array_equal(getattr(back, name)[list(USED_JOINTS)],
                                       getattr(s, name)[list(USED_JOINTS)])
         assert getattr(back, name)[LOCKED_JOINT] == 0.0
+
+
+# ----------------------------------------------------------------------------- B arms in lockstep
+
+
+class _Hold:
+    """A partner rule steering every arm toward one pose, one arm or B (with ``select``)."""
+
+    def __init__(self, target):
+        self.target = target
+        self.kept = []
+
+    def __call__(self, k, states):
+        (s,) = states
+        theta = np.broadcast_to(self.target, s.theta.shape).copy()
+        return (ArmState(theta, np.zeros_like(theta), np.zeros_like(theta)),)
+
+    def select(self, keep):
+        self.kept.append(np.asarray(keep).tolist())
+
+
+def test_one_tick_for_one_arm_or_b(robot):
+    """follower_trials of one seed (a single Plant) and of three (a BatchPlant, the same seed
+    first) record the same rows as follower_episode's one arm, to the bit."""
+    from efb_pin.episode import BatchRecorder, PlantRows, follower_trials
+    from efb_pin.dynamics.batch import BatchPlant
+
+    board = Whiteboard()
+    rng = np.random.default_rng(1)
+    q0 = robot.reference_pose + rng.normal(0.0, 0.01, (3, 7))
+    target = robot.reference_pose + 0.02
+    one = Recorder(("follower",), partners=True)
+    follower_episode(robot, board, _Hold(target), q0=q0[0], seed=5, angle_noise=2e-4,
+                     recorder=one).run(N)
+    runs = {}
+    for seeds in ([5], [5, 6, 7]):
+        rec = BatchRecorder(("follower",), len(seeds), partners=True)
+        ep = follower_trials(robot, board, _Hold(target), CRANE_X7_RIG, q0[: len(seeds)], seeds,
+                             angle_noise=2e-4, recorder=rec).run(N)
+        assert isinstance(ep["follower"].plant, PlantRows if len(seeds) == 1 else BatchPlant)
+        assert list(rec.lengths["follower"]) == [N] * len(seeds)
+        runs[len(seeds)] = rec
+    for key in ("theta", "omega", "tau", "tau_ref", "partner_theta"):
+        for rec in runs.values():
+            np.testing.assert_array_equal(rec.trial(f"follower/{key}", 0),
+                                          one.rows(f"follower/{key}"), err_msg=key)
+    assert not np.array_equal(runs[3].trial("follower/theta", 1), one.rows("follower/theta"))
+
+
+def test_a_stopped_arm_of_a_batch_leaves_its_controller_and_partner(robot):
+    """A plant step that stops an arm (pushed past the speed bound) drops its row from the
+    controller and the partner rule; the other arms run on as a batch without it would,
+    to the bit; a single plant's divergence ends its episode."""
+    from efb_pin.episode import BatchRecorder, follower_trials
+
+    rng = np.random.default_rng(2)
+    q0 = robot.reference_pose + rng.normal(0.0, 0.01, (3, 7))
+    target = robot.reference_pose + 0.02
+
+    def shove(k, arms):  # arm 1 only, from tick 20: far past 50 rad/s within a tick or two
+        rows = arms[0].plant.rows
+        ext = np.zeros((len(rows), 7))
+        ext[rows == 1] = 0.0 if k < 20 else 1e4
+        return (ext,)
+
+    hold = _Hold(target)
+    rec = BatchRecorder(("follower",), 3)
+    ep = follower_trials(robot, None, hold, CRANE_X7_RIG, q0, [0, 1, 2], recorder=rec)
+    ep.hand = shove
+    ep.run(N)
+    plant = ep["follower"].plant
+    assert isinstance(plant.diverged[1], SimulationDiverged) and list(plant.rows) == [0, 2]
+    assert hold.kept == [[True, False, True]]
+    n1 = int(rec.lengths["follower"][1])
+    assert 20 < n1 < 30 and list(rec.lengths["follower"][[0, 2]]) == [N, N]
+    alone = BatchRecorder(("follower",), 2)
+    follower_trials(robot, None, _Hold(target), CRANE_X7_RIG, q0[[0, 2]], [0, 2],
+                    recorder=alone).run(N)
+    for b, a in ((0, 0), (2, 1)):
+        np.testing.assert_array_equal(rec.trial("follower/theta", b),
+                                      alone.trial("follower/theta", a))
+    # one trial: the single plant's SimulationDiverged is kept, the episode ends
+    from efb_pin.episode import PlantRows
+
+    rows = PlantRows(Plant(robot, max_speed=1e-9))
+    arm = Arm("follower", rows, HybridController(robot, CRANE_X7_RIG, rows.measure()))
+    one = Episode([arm], _Hold(robot.reference_pose + 0.5), recorder=BatchRecorder(
+        ("follower",), 1))
+    one.run(10)
+    assert one.finished and one.k == 1 and len(rows.rows) == 0
+    assert isinstance(rows.diverged[0], SimulationDiverged)
+    assert list(one.recorder.lengths["follower"]) == [1]  # the failing tick keeps its row

@@ -295,7 +295,7 @@ def test_5_cli_trials_and_epochs_are_bounded(monkeypatch, tmp_path, capsys):
 
 def test_5_batched_evaluation_is_bounded():
     """The study runs an evaluation's trials in lockstep: memory grows with them."""
-    from efb_pin.hierarchy.batch import evaluate_batch
+    from efb_pin.evaluation.trials import evaluate_batch
 
     with pytest.raises(InvalidInput, match=rf"trials=1000000000 must be an int from 1 to {MAX_TRIALS}"):
         evaluate_batch(None, make_demo(0, T=50), trials=10**9)

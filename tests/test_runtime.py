@@ -832,14 +832,14 @@ def test_a_push_changes_the_run_only_from_its_start(lowers, upper):
 
 def test_board_offset_and_weaker_servos_reach_the_plant():
     from efb_pin.dynamics import Whiteboard, load_crane_x7
-    from efb_pin.hierarchy.runtime import _faulty_plant
+    from efb_pin.hierarchy.trial import faulty_plant
 
     board, robot = Whiteboard(), load_crane_x7()
-    b2, r2 = _faulty_plant(board, robot, RunSettings(board_offset=0.002, torque_scale=0.8))
+    b2, r2 = faulty_plant(board, robot, RunSettings(board_offset=0.002, torque_scale=0.8))
     assert_allclose(np.asarray(b2.origin) - np.asarray(board.origin),
                     0.002 * np.asarray(board.normal), atol=1e-15)
     assert_allclose(r2.torque_limit, 0.8 * robot.torque_limit)
-    assert _faulty_plant(board, robot, RunSettings()) == (board, robot)
+    assert faulty_plant(board, robot, RunSettings()) == (board, robot)
     with pytest.raises(InvalidInput, match="torque_scale"):
         RunSettings(torque_scale=0.0)
 

@@ -1,7 +1,7 @@
 """Evaluating autonomous runs the paper's way: IoU of the drawings, angular error, 5 trials.
 
-For each trial the follower runs autonomously (:func:`~efb_pin.hierarchy.runtime.run_autonomous`)
-and is compared with the upper layer's own recording (the bilateral demonstration it
+For each trial the follower runs autonomously (:func:`~efb_pin.hierarchy.runtime.run_autonomous`,
+or many trials in lockstep, :func:`~efb_pin.hierarchy.runtime.run_batch`) and is compared with the upper layer's own recording (the bilateral demonstration it
 replays): the IoU of the two inks at a 2 mm pen (the paper's measure) and at a 4 mm pen,
 the symmetric mean distance between the inks [mm], and the angular error — the mean
 squared error over time and the six used joints between the upper layer's angles and the
@@ -27,7 +27,8 @@ from .._io import json_text, staged_dir, write_text_atomic
 from ..recording import Demonstration
 from ..errors import InvalidInput
 from ..hierarchy.error_feedback import correction_spectrum
-from ..hierarchy.runtime import AutonomousRun, run_autonomous
+from ..hierarchy.runtime import AutonomousRun, run_autonomous, run_batch
+from ..hierarchy.trial import check_lower
 from ..run_settings import RunSettings
 from ..state import USED_JOINTS
 from .drawing import ink_polylines, iou_of_drawings, save_comparison_png
@@ -43,7 +44,8 @@ if TYPE_CHECKING:
     from ..learning.lower_layer import LowerLayer
 
 __all__ = ["EVALUATION_FILES", "METRICS", "PEN_WIDTHS_MM", "Evaluation", "check_evaluation_dir",
-           "diverged_text", "evaluate", "save_evaluation", "summarize", "trial_metrics"]
+           "diverged_text", "evaluate", "evaluate_batch", "save_evaluation", "summarize",
+           "trial_metrics"]
 
 PEN_WIDTHS_MM = (1, 2, 3, 4, 5, 6)
 """Pen widths [mm] at which every trial's IoU is computed: the paper's images came from a
@@ -139,7 +141,6 @@ def evaluate(
     upper layer's ``recording``, and compute the metrics."""
     from .._checks import MAX_TRIALS, check_instance, check_int
     from .._progress import progress_bar
-    from ..hierarchy.trial import check_lower
 
     check_lower(lower)
     check_instance(recording, "recording", Demonstration)
@@ -154,6 +155,32 @@ def evaluate(
         run = run_autonomous(lower, recording, settings, seed=seed + i)
         rows.append(trial_metrics(run, recording, lower))
         first = first or run
+    return Evaluation(rows, summarize(rows), run, settings, first)
+
+
+def evaluate_batch(
+    lower: LowerLayer,
+    recording: Demonstration,
+    settings: RunSettings = RunSettings(),  # noqa: B008 - frozen, never mutated
+    trials: int = 5,
+    seed: int = 0,
+    batch: int = 64,
+    exact: bool = True,
+) -> Evaluation:
+    """:func:`evaluate` with the trials run ``batch`` at a time in lockstep
+    (:func:`~efb_pin.hierarchy.runtime.run_batch`, each trial the bits of its run alone): the
+    same :class:`Evaluation` (seeds seed, seed + 1, ...)."""
+    from .._checks import MAX_TRIALS, check_int
+
+    # MAX_TRIALS: the lockstep batch holds every trial's records at once (efb_pin._checks)
+    trials = check_int(trials, "trials", 1, MAX_TRIALS)
+    batch = check_int(batch, "batch", 1, MAX_TRIALS)
+    rows, first, run = [], None, None
+    for start in range(0, trials, batch):
+        seeds = list(range(seed + start, seed + min(start + batch, trials)))
+        for run in run_batch(lower, recording, settings, seeds, exact=exact):
+            rows.append(trial_metrics(run, recording, lower))
+            first = first or run
     return Evaluation(rows, summarize(rows), run, settings, first)
 
 

@@ -1,5 +1,7 @@
 """The hierarchical runtime: the upper layer replayed from a recording, the lower layer every
-20 ms, the follower under hybrid control every 2 ms, and the error feedback.
+20 ms, the follower under hybrid control every 2 ms, and the error feedback — for one trial
+or for many in lockstep, by one runner (:func:`run_batch`; :func:`run_autonomous` is its one
+trial).
 
 Two clocks. k counts 2 ms control steps; j = k / stride counts network steps (20 ms), the
 paper's k. At every network step (k a multiple of ``stride`` = 10):
@@ -15,28 +17,49 @@ paper's k. At every network step (k a multiple of ``stride`` = 10):
   to the new one (for j+1), so every 2 ms the follower is steered toward the leader state the
   network predicts for that instant (``command="hold"`` applies l̂(j+1) at once instead).
 
-The plant, board, gains and substeps are those the recording was made with (read from its
+The pieces: what a trial is made of (:mod:`.trial`: plant, board, gains, faults, the upper
+layer, each trial's start), the partner that turns the network's predictions into the
+follower's commands (:mod:`.partner`), and the episode's 500 Hz tick
+(:func:`~efb_pin.episode.follower_trials`: sense → partner → command → plant step). The
+plant, board, gains and substeps are those the recording was made with (read from its
 ``meta``) unless given.
+
+B trials of one lower layer replaying one recording differ by their seeds (encoder offsets
+and noise, the initial-pose perturbation) and run tick by tick together: one
+:class:`~efb_pin.dynamics.batch.BatchPlant` (state (B, 7)), one
+:class:`~efb_pin.control.hybrid.HybridController` with a batch axis, and one network call of
+batch B per network step (:meth:`~efb_pin.learning.lower_layer.LowerLayer.step_batch`; a
+``two_pass`` reading's first call is batched too). One trial runs on the single
+:class:`~efb_pin.dynamics.plant.Plant` with one-sample network calls. Each of B trials is its
+run alone to the bit (``tests/test_batch.py``): the laws are the same functions, every
+elementwise operation the same on rows, every matrix product a stacked one that calls the
+same BLAS kernel per row, and the MLP's layers matrix-vector products per row, as a
+one-sample call computes them. The LSTM's batched oneDNN kernel rounds differently from its
+one-sample calls, so by default its rows are called one by one (``exact=True``);
+``exact=False`` makes one batched call (faster; a trial is then a statistical twin only). A
+trial that diverges stops with its ``diverged`` message and its arrays cut where it
+diverged; the others go on.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..recording import Demonstration
 from ..dynamics.model import RobotModel
 from ..dynamics.whiteboard import Whiteboard
-from ..episode import Recorder, follower_episode
-from ..errors import InvalidInput, SimulationDiverged
-from ..presets import CRANE_X7_RIG, ControlGains
+from ..episode import BatchRecorder, follower_trials
+from ..errors import InvalidInput
+from ..presets import ControlGains
+from ..recording import Demonstration
 from ..run_settings import RunSettings, UpperTiming
-from ..state import OMEGA, STATE_DIM, TAU, THETA, USED_JOINTS, ArmState, arm_state
-from .error_feedback import ErrorFeedback
-from .upper_layer import ReplayedUpperLayer
+from ..state import OMEGA, STATE_DIM, TAU, THETA, USED_JOINTS
+from .partner import LowerLayerPartner
+from .trial import trial_setup
 
-__all__ = ["RUNTIME_VERSION", "AutonomousRun", "run_autonomous"]
+__all__ = ["RUNTIME_VERSION", "AutonomousRun", "run_autonomous", "run_batch"]
 
 RUNTIME_VERSION = "1"
 """Identity of an autonomous run's computation (plant, control, runtime, metrics) for the
@@ -81,20 +104,22 @@ class AutonomousRun:
 def run_autonomous(
     lower,
     recording: Demonstration,
-    settings: RunSettings = RunSettings(),
+    settings: RunSettings = RunSettings(),  # noqa: B008 - frozen, never mutated
     seed: int = 0,
     robot: RobotModel | None = None,
     board: Whiteboard | None = None,
     gains: ControlGains | None = None,
     substeps: int | None = None,
 ) -> AutonomousRun:
-    """Run the follower autonomously for the length of the upper layer's recording.
+    """Run the follower autonomously for the length of the upper layer's recording: the one
+    trial of :func:`run_batch` with ``seeds=[seed]``.
 
     Args:
         lower: The trained lower layer (:class:`~efb_pin.learning.lower_layer.LowerLayer`).
         recording: The recording the upper layer replays (the follower's states of a
             bilateral demonstration of the target character, not a training demonstration).
-        settings: Feedback reading and gain, upper timing, command interpolation, noise.
+        settings: Feedback reading and law, upper timing, command interpolation, noise,
+            faults.
         seed: Seeds the trial: encoder offsets, sensor noise, initial-pose perturbation.
         robot, board, gains, substeps: The plant and controller (defaults: those the
             recording was made with, from its ``meta``).
@@ -102,167 +127,86 @@ def run_autonomous(
     The network runs on one torch thread during the run (restored afterwards): one-sample
     calls are fastest that way, and the numbers do not depend on the caller's thread count.
     """
+    (run,) = run_batch(lower, recording, settings, [seed], robot, board, gains, substeps)
+    return run
+
+
+def run_batch(
+    lower,
+    recording: Demonstration,
+    settings: RunSettings = RunSettings(),  # noqa: B008 - frozen, never mutated
+    seeds: Sequence[int] = (0,),
+    robot: RobotModel | None = None,
+    board: Whiteboard | None = None,
+    gains: ControlGains | None = None,
+    substeps: int | None = None,
+    exact: bool = True,
+    aba: str = "loop",
+) -> list[AutonomousRun]:
+    """The trials of ``seeds`` run in lockstep (see the module docstring); returns one
+    :class:`AutonomousRun` per seed, in order, each what ``run_autonomous(lower, recording,
+    settings, seed)`` returns.
+
+    Args:
+        lower, recording, settings, robot, board, gains, substeps: as for
+            :func:`run_autonomous`.
+        seeds: The trials' seeds (ints >= 0; repeats allowed).
+        exact: Keep each trial the bitwise twin of its run alone (it matters for the LSTM
+            only).
+        aba: ``"loop"`` (the bits of the single plant) or ``"parallel"`` (Pinocchio's
+            ``abaInParallel``; see :class:`~efb_pin.dynamics.batch.BatchPlant`).
+
+    The network runs on one torch thread (restored afterwards).
+    """
     import torch
 
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
-        return _run_autonomous(lower, recording, settings, seed, robot, board, gains, substeps)
+        return _run(lower, recording, settings, seeds, robot, board, gains, substeps, exact, aba)
     finally:
         torch.set_num_threads(threads)
 
 
-def _recorded_gains(recording: Demonstration) -> ControlGains:
-    g = recording.meta.get("gains")
-    if not isinstance(g, dict):
-        return CRANE_X7_RIG
-    try:
-        return ControlGains.from_dict(g)
-    except (TypeError, ValueError) as exc:
-        raise InvalidInput(f"the recording's meta['gains'] cannot be rebuilt: {exc}") from exc
-
-
-class _LowerLayerPartner:
-    """The follower's partner in an autonomous run: the leader state the lower layer predicts.
-
-    Every ``stride`` ticks (one network step j) the follower's sensed f_j, the upper layer's
-    target and the error feedback form the network's input; between network steps the
-    command is interpolated from l̂(j) to l̂(j+1) (or held, ``command="hold"``).
-    """
-
-    KEYS = ("j", "k", "f_j", "target", "reference", "prediction", "correction", "f_in", "f_hat")
-
-    def __init__(self, lower, feedback: ErrorFeedback, upper: ReplayedUpperLayer, stride: int,
-                 command: str):
-        self.lower, self.feedback, self.stride = lower, feedback, stride
-        self.interpolate = command == "interpolate"
-        self.calls: dict[str, list] = {key: [] for key in self.KEYS}
-        # before the first call, steer to where the recording starts, pressing with no force
-        self.l_prev = upper.full_state(0)
-        self.l_prev[TAU] = 0.0
-        self.l_next = self.l_prev.copy()
-        self.k_call = 0
-
-    def __call__(self, k: int, states: tuple[ArmState]) -> tuple[ArmState]:
-        (s,) = states
-        stride = self.stride
-        if k % stride == 0:
-            j = k // stride
-            f_j = arm_state(s)
-            step = self.feedback.lower_input(j, f_j, self.lower)
-            f_hat, l_hat = self.lower.step(f_j, step.f_in)
-            self.feedback.observe(f_hat)
-            for key, val in zip(self.KEYS, (j, k, f_j, step.target, step.reference,
-                                            step.prediction, step.correction, step.f_in, f_hat)):
-                self.calls[key].append(val)
-            self.l_prev = self.l_next if self.interpolate else l_hat
-            self.l_next = l_hat
-            self.k_call = k
-        if self.interpolate and stride > 1:
-            w = (k - self.k_call) / stride
-            cmd = (1.0 - w) * self.l_prev + w * self.l_next
-        else:
-            cmd = self.l_next
-        return (ArmState.from_channels(cmd),)
-
-
-def _run_autonomous(
-    lower, recording, settings, seed, robot, board, gains, substeps
-) -> AutonomousRun:
-    """The run itself; see :func:`run_autonomous`. The recording, settings and seed are
-    checked by :func:`~efb_pin.hierarchy.trial.trial_setup` and ``TrialSetup.start``."""
-    from .trial import trial_setup
-
+def _run(lower, recording, settings, seeds, robot, board, gains, substeps, exact, aba):
+    """The run itself; see :func:`run_batch`. The recording, settings and seeds are checked
+    by :func:`~efb_pin.hierarchy.trial.trial_setup` and ``TrialSetup.start``."""
+    seeds = list(seeds)
+    if not seeds:
+        raise InvalidInput("seeds must hold at least one seed")
     setup = trial_setup(lower, recording, settings, robot, board, gains, substeps)
-    fb = setup.feedback()
-    used = list(USED_JOINTS)
-    T = len(recording)
-    q0, plant_seed = setup.start(seed)
-    timing = setup.timing
-    partner = _LowerLayerPartner(lower, fb, setup.upper, setup.stride, settings.command)
-    rec = Recorder(("follower",), partners=True, nv=setup.robot.nv)
-    episode = follower_episode(setup.robot, setup.board, partner, setup.gains, q0=q0,
-                               seed=plant_seed, substeps=setup.substeps,
-                               angle_noise=settings.angle_noise, recorder=rec)
+    starts = [setup.start(seed) for seed in seeds]
+    partner = LowerLayerPartner(lower, [setup.feedback() for _ in seeds], setup.upper,
+                                setup.stride, settings.command, exact)
+    T, n = len(recording), len(seeds)
+    rec = BatchRecorder(("follower",), n, partners=True, nv=setup.robot.nv)
+    episode = follower_trials(setup.robot, setup.board, partner, setup.gains,
+                              np.array([q for q, _ in starts]), [s for _, s in starts],
+                              substeps=setup.substeps, angle_noise=settings.angle_noise,
+                              aba=aba, recorder=rec)
     push = setup.push
     if push is not None:
         episode.hand = push
-    lower.reset()
-    fb.reset()
-    diverged = None
-    try:
-        episode.run(T)
-    except SimulationDiverged as exc:
-        diverged = str(exc)
-    xy, ink = episode["follower"].plant.ink_trace()
-    n = rec.n
-    command = np.empty((n, STATE_DIM))  # C order, as every other array of the run
-    for part, key in zip((THETA, OMEGA, TAU), ("theta", "omega", "tau")):
-        command[:, part] = rec.rows(f"follower/partner_{key}")[:, used]
-    return AutonomousRun(
-        theta=rec.rows("follower/theta"), omega=rec.rows("follower/omega"),
-        tau=rec.rows("follower/tau"), command=command, pen_xy=xy, ink=ink,
-        calls={key: np.array(v) for key, v in partner.calls.items()},
-        settings=settings, seed=int(seed), timing=timing, diverged=diverged, length=T,
-        extra={"push_window_s": list(push.window) if push is not None else None},
-    )
+    partner.reset()
+    episode.run(T)
 
-
-def _faulty_plant(board: Whiteboard, robot: RobotModel, settings: RunSettings):
-    """The board and robot of a run with the settings' faults: the board moved along its
-    normal by ``board_offset``, the torque limits scaled by ``torque_scale``."""
-    import dataclasses
-
-    if settings.board_offset:
-        d = board.to_dict()
-        d["origin"] = (np.asarray(board.origin) + settings.board_offset * np.asarray(board.normal)).tolist()
-        board = Whiteboard.from_dict(d)
-    if settings.torque_scale != 1.0:
-        robot = dataclasses.replace(robot, torque_limit=robot.torque_limit * settings.torque_scale)
-    return board, robot
-
-
-def longest_ink_middle(recording: Demonstration) -> float:
-    """The middle of the recording's longest stretch of ink [s] (where "mid-stroke" is)."""
-    ink = np.asarray(recording.ink, dtype=bool)
-    best, best_len, start = 0, 0, None
-    for k, v in enumerate(np.append(ink, False)):
-        if v and start is None:
-            start = k
-        elif not v and start is not None:
-            if k - start > best_len:
-                best, best_len = start, k - start
-            start = None
-    return (best + best_len / 2) * recording.dt
-
-
-class _Push:
-    """A constant force at the pen tip over a time window, as joint torques Jᵀ F (the
-    episode's external torque on the follower)."""
-
-    def __init__(self, robot: RobotModel, force: np.ndarray, k0: int, k1: int, dt: float):
-        from ..dynamics.kinematics import pen_jacobian
-
-        self._jac = pen_jacobian
-        self.robot, self.force, self.k0, self.k1 = robot, force, k0, k1
-        self.window = (k0 * dt, k1 * dt)
-        self._data = robot.model.createData()
-
-    def __call__(self, k: int, arms) -> tuple:
-        if not self.k0 <= k < self.k1:
-            return (None,)
-        q = arms[0].plant.q
-        return (self._jac(self.robot, q, self._data)[:3].T @ self.force,)
-
-
-def _push(recording: Demonstration, robot: RobotModel, board: Whiteboard, settings: RunSettings):
-    if settings.push_force == 0:
-        return None
-    t0 = settings.push_time if settings.push_time is not None else longest_ink_middle(recording)
-    a = np.deg2rad(settings.push_angle)
-    axis_x = np.asarray(board.axis_x, dtype=float)
-    axis_y = np.cross(np.asarray(board.normal, dtype=float), axis_x)
-    force = settings.push_force * (np.cos(a) * axis_x + np.sin(a) * axis_y)
-    k0 = int(round(t0 / recording.dt))
-    k1 = k0 + max(1, int(round(settings.push_duration / recording.dt)))
-    return _Push(robot, force, k0, k1, recording.dt)
+    plant = episode["follower"].plant
+    used = list(USED_JOINTS)
+    runs = []
+    for i, seed in enumerate(seeds):
+        xy, ink = plant.ink_trace(i)
+        exc = plant.diverged[i]
+        m = int(rec.lengths["follower"][i])
+        command = np.empty((m, STATE_DIM))  # C order, as every other array of the run
+        for part, key in zip((THETA, OMEGA, TAU), ("theta", "omega", "tau")):
+            command[:, part] = rec.trial(f"follower/partner_{key}", i)[:, used]
+        runs.append(AutonomousRun(
+            theta=rec.trial("follower/theta", i).copy(),
+            omega=rec.trial("follower/omega", i).copy(),
+            tau=rec.trial("follower/tau", i).copy(), command=command, pen_xy=xy, ink=ink,
+            calls={key: np.array(v) for key, v in partner.calls[i].items()},
+            settings=settings, seed=int(seed), timing=setup.timing,
+            diverged=None if exc is None else str(exc), length=T,
+            extra={"push_window_s": list(push.window) if push is not None else None},
+        ))
+    return runs

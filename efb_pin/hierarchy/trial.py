@@ -1,8 +1,9 @@
-"""What an autonomous trial is made of, computed once for the one-at-a-time runner
-(:func:`~efb_pin.hierarchy.runtime.run_autonomous`) and the batched one
-(:func:`~efb_pin.hierarchy.batch.run_batch`): the plant, board and gains the recording was
-made with (and the settings' faults), the upper layer, the error feedback, and each trial's
-initial pose and plant seed from its own seed.
+"""What an autonomous trial is made of, computed once for all the trials of a run
+(:func:`~efb_pin.hierarchy.runtime.run_batch`; :func:`~efb_pin.hierarchy.runtime.
+run_autonomous` is its one trial): the plant, board and gains the recording was made with
+(:func:`recorded_gains`), the settings' faults (:func:`faulty_plant`, :func:`make_push`), the
+upper layer, the error feedback, and each trial's initial pose and plant seed from its own
+seed.
 """
 
 from __future__ import annotations
@@ -14,14 +15,15 @@ import numpy as np
 from ..dynamics.model import RobotModel, load_crane_x7
 from ..dynamics.whiteboard import Whiteboard
 from ..errors import InvalidInput
-from ..presets import ControlGains
+from ..presets import CRANE_X7_RIG, ControlGains
 from ..recording import Demonstration
 from ..run_settings import RunSettings, UpperTiming
 from ..state import LOCKED_JOINT, USED_JOINTS
 from .error_feedback import ErrorFeedback
 from .upper_layer import ReplayedUpperLayer
 
-__all__ = ["TrialSetup", "trial_setup"]
+__all__ = ["Push", "TrialSetup", "check_lower", "faulty_plant", "longest_ink_middle",
+           "make_push", "recorded_gains", "trial_setup"]
 
 
 @dataclass
@@ -31,8 +33,8 @@ class TrialSetup:
     Attributes:
         robot, board, gains, substeps: the plant and controller (faults applied).
         stride: 2 ms steps per network step.  timing: the upper layer's H, R.
-        upper: the replayed upper layer.  push: the settings' push (or None), an external
-        torque ``push(k, arms)`` as an episode's hand.
+        upper: the replayed upper layer.  push: the settings' :class:`Push` (or None), an
+        external torque ``push(k, arms)`` as an episode's hand.
     """
 
     recording: Demonstration
@@ -45,7 +47,7 @@ class TrialSetup:
     stride: int
     timing: UpperTiming
     upper: ReplayedUpperLayer
-    push: object | None
+    push: Push | None
 
     def feedback(self) -> ErrorFeedback:
         """A fresh error feedback for one trial."""
@@ -97,7 +99,6 @@ def trial_setup(
     """The :class:`TrialSetup` of ``lower`` replaying ``recording`` under ``settings``;
     robot, board, gains and substeps default to those the recording was made with."""
     from .._checks import MAX_SUBSTEPS, check_instance, check_int
-    from .runtime import _faulty_plant, _push, _recorded_gains
 
     check_lower(lower)
     if not isinstance(recording, Demonstration):
@@ -113,8 +114,8 @@ def trial_setup(
     if board is None:
         b = recording.meta.get("board")
         board = Whiteboard.from_dict(b) if b else Whiteboard()
-    board, robot = _faulty_plant(board, robot, settings)
-    gains = gains or _recorded_gains(recording)
+    board, robot = faulty_plant(board, robot, settings)
+    gains = gains or recorded_gains(recording)
     substeps = substeps or int(recording.meta.get("substeps", 2))
     stride = lower.recipe.stride if lower.recipe is not None else 10
     if lower.recipe is not None and not np.isclose(recording.dt, lower.recipe.dt, rtol=1e-9):
@@ -124,6 +125,98 @@ def trial_setup(
         )
     timing = settings.timing_for(lower)
     upper = ReplayedUpperLayer(recording, lower.upper_channels, timing, stride)
-    push = _push(recording, robot, board, settings)
+    push = make_push(recording, robot, board, settings)
     return TrialSetup(recording, settings, lower, robot, board, gains, substeps, stride, timing,
                       upper, push)
+
+
+def recorded_gains(recording: Demonstration) -> ControlGains:
+    """The controller gains a recording was made with (its ``meta['gains']``), else the
+    rig's (:data:`~efb_pin.presets.CRANE_X7_RIG`)."""
+    g = recording.meta.get("gains")
+    if not isinstance(g, dict):
+        return CRANE_X7_RIG
+    try:
+        return ControlGains.from_dict(g)
+    except (TypeError, ValueError) as exc:
+        raise InvalidInput(f"the recording's meta['gains'] cannot be rebuilt: {exc}") from exc
+
+
+def faulty_plant(board: Whiteboard, robot: RobotModel,
+                 settings: RunSettings) -> tuple[Whiteboard, RobotModel]:
+    """The board and robot of a run with the settings' faults: the board moved along its
+    normal by ``board_offset`` [m], the torque limits scaled by ``torque_scale``."""
+    import dataclasses
+
+    if settings.board_offset:
+        d = board.to_dict()
+        d["origin"] = (np.asarray(board.origin)
+                       + settings.board_offset * np.asarray(board.normal)).tolist()
+        board = Whiteboard.from_dict(d)
+    if settings.torque_scale != 1.0:
+        robot = dataclasses.replace(robot, torque_limit=robot.torque_limit * settings.torque_scale)
+    return board, robot
+
+
+def longest_ink_middle(recording: Demonstration) -> float:
+    """The middle of the recording's longest stretch of ink [s] (where "mid-stroke" is)."""
+    ink = np.asarray(recording.ink, dtype=bool)
+    best, best_len, start = 0, 0, None
+    for k, v in enumerate(np.append(ink, False)):
+        if v and start is None:
+            start = k
+        elif not v and start is not None:
+            if k - start > best_len:
+                best, best_len = start, k - start
+            start = None
+    return (best + best_len / 2) * recording.dt
+
+
+class Push:
+    """A constant force at the pen tip over a time window, as joint torques Jᵀ F: the
+    episode's external torque (its hand) on the follower, one arm or B in lockstep.
+
+    Args:
+        robot: the follower's model.  force: the force [N], world frame, (3,).
+        k0, k1: the window, ticks k0 <= k < k1.  dt: the control period [s].
+
+    Attributes:
+        window: the window [s], (start, end).
+    """
+
+    def __init__(self, robot: RobotModel, force: np.ndarray, k0: int, k1: int, dt: float):
+        from ..dynamics.kinematics import pen_jacobian
+
+        self._jac = pen_jacobian
+        self.robot, self.force, self.k0, self.k1 = robot, force, k0, k1
+        self.window = (k0 * dt, k1 * dt)
+        self._data = robot.model.createData()
+
+    def __call__(self, k: int, arms) -> tuple:
+        """The follower's external torque at tick k [N·m]: (nv,) for one arm, (b, nv) for
+        the b arms of a batch still running (each row its arm's Jᵀ F), or None outside the
+        window."""
+        if not self.k0 <= k < self.k1:
+            return (None,)
+        q = arms[0].plant.q
+        if q.ndim == 1:
+            return (self._jac(self.robot, q, self._data)[:3].T @ self.force,)
+        return (np.array([self._jac(self.robot, qb, self._data)[:3].T @ self.force
+                          for qb in q]),)
+
+
+def make_push(recording: Demonstration, robot: RobotModel, board: Whiteboard,
+              settings: RunSettings) -> Push | None:
+    """The settings' push at the pen tip (None without one): ``push_force`` [N] in the
+    board plane along ``push_angle`` [deg] from board x, from ``push_time`` [s] (None:
+    mid-stroke, :func:`longest_ink_middle`) for ``push_duration`` [s] (at least one tick)."""
+    if settings.push_force == 0:
+        return None
+    t0 = settings.push_time if settings.push_time is not None else longest_ink_middle(recording)
+    a = np.deg2rad(settings.push_angle)
+    axis_x = np.asarray(board.axis_x, dtype=float)
+    axis_y = np.cross(np.asarray(board.normal, dtype=float), axis_x)
+    force = settings.push_force * (np.cos(a) * axis_x + np.sin(a) * axis_y)
+    k0 = int(round(t0 / recording.dt))
+    k1 = k0 + max(1, int(round(settings.push_duration / recording.dt)))
+    return Push(robot, force, k0, k1, recording.dt)

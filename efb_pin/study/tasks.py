@@ -307,7 +307,7 @@ class EvalTask:
             doc = _stored_eval(js)
             if doc is not None:
                 return doc
-        from ..hierarchy.batch import evaluate_batch
+        from ..evaluation.trials import evaluate_batch
         from ..learning.checkpoint import load_lower_layer
 
         run_dir, done = self.train.status()
