@@ -31,6 +31,7 @@ from efb_pin.run_settings import (
     get_timing,
     held_target_indices,
 )
+from efb_pin.state import ArmState
 from synthetic import make_demo
 
 USED = [0, 1, 3, 4, 5, 6]  # J1 J2 J4 J5 J6 J7: J3 is locked
@@ -529,3 +530,64 @@ def test_feedback_law_validation():
         FeedbackLaw("pi", ki=float("nan"))
     with pytest.raises(InvalidInput, match="needs scale"):
         ErrorFeedback(ReplayedUpperLayer(make_demo(0, T=403), UPPER_CONTENTS["theta"]), law=FeedbackLaw("pi", ki=1.0))
+
+
+# ----------------------------------------------------------------------------- the partner
+
+
+class RowLower:
+    """A stateless lower layer whose batched call is its one-sample call row by row."""
+
+    upper_channels = tuple(range(6))
+    recipe = None
+
+    def reset(self):
+        pass
+
+    def get_state(self):
+        return None
+
+    def set_state(self, state):
+        pass
+
+    def step(self, f_j, f_upper):
+        f_hat = np.array(f_j, dtype=float)
+        f_hat[:6] = 0.5 * np.asarray(f_upper) + 0.01
+        return f_hat, 0.9 * np.asarray(f_j, dtype=float)
+
+    def step_batch(self, f, u, states=None, exact=True):
+        out = [self.step(a, b) for a, b in zip(f, u)]
+        return np.array([o[0] for o in out]), np.array([o[1] for o in out]), None
+
+
+@pytest.mark.parametrize("reading", ["previous", "two_pass"])
+def test_partner_of_b_trials_is_b_partners_of_one(upper6, reading):
+    """One partner driving three trials (states (b, 7)) commands each row as a partner of
+    that trial alone (states (7,)) does; a dropped trial leaves the others as they were."""
+    from efb_pin.hierarchy.partner import CALL_KEYS, LowerLayerPartner
+
+    law = FeedbackLaw(kp=0.7)
+    batch = LowerLayerPartner(RowLower(), [ErrorFeedback(upper6, reading, law) for _ in range(3)],
+                              upper6, STRIDE, "interpolate")
+    alone = [LowerLayerPartner(RowLower(), [ErrorFeedback(upper6, reading, law)], upper6, STRIDE,
+                               "interpolate") for _ in range(3)]
+    for p in (batch, *alone):
+        p.reset()
+    rng = np.random.default_rng(0)
+    rows = [0, 1, 2]
+    for k in range(45):
+        s = [rng.normal(0.0, 0.1, (3, 7)) for _ in range(3)]  # theta, omega, tau of 3 arms
+        got = batch(k, [ArmState(*(x[rows] for x in s))])[0]
+        for i, t in enumerate(rows):
+            want = alone[t](k, [ArmState(*(x[t] for x in s))])[0]
+            for name in ("theta", "omega", "tau"):
+                np.testing.assert_array_equal(getattr(got, name)[i], getattr(want, name))
+        if k == 25:  # trial 1 stops
+            batch.select(np.array([True, False, True]))
+            rows = [0, 2]
+            assert batch.trials == [0, 2]
+    for t in (0, 2):
+        for key in CALL_KEYS:
+            np.testing.assert_array_equal(np.array(batch.calls[t][key]),
+                                          np.array(alone[t].calls[0][key]), err_msg=key)
+    assert len(batch.calls[1]["j"]) == 3 and len(batch.calls[0]["j"]) == 5

@@ -53,7 +53,8 @@ class LowerLayerPartner:
         lower: the lower layer (:class:`~efb_pin.learning.lower_layer.LowerLayer`, or an
             object with its run-time interface; B > 1 trials need its ``step_batch``).
         feedbacks: one :class:`~efb_pin.hierarchy.error_feedback.ErrorFeedback` per trial,
-            all of the same settings, on ``upper``.
+            all of the same settings, on ``upper`` (the partner gives them one shared view
+            of it: each network step's answers are computed once for all trials).
         upper: the replayed upper layer.
         stride: ticks (2 ms) per network step.
         command: one of :data:`~efb_pin.run_settings.COMMAND_MODES`.
