@@ -21,7 +21,7 @@ import contextlib
 import signal
 import threading
 
-__all__ = ["StopRequested", "check_stop", "stop_on_signals"]
+__all__ = ["StopRequested", "check_stop", "stop_on_signals", "stop_pending"]
 
 _requested: int | None = None  # the first signal's number while a stop is pending
 _exiting = False  # the program's work is over: a signal now is ignored (see stop_on_signals)
@@ -49,6 +49,11 @@ def check_stop() -> None:
     """Raise :class:`StopRequested` if a signal asked to stop (see the module docstring)."""
     if _requested is not None:
         raise StopRequested(_requested)
+
+
+def stop_pending() -> bool:
+    """Whether a signal asked to stop (for a loop that must clean up before it raises)."""
+    return _requested is not None
 
 
 @contextlib.contextmanager

@@ -10,8 +10,8 @@ the command at its loops' next safe point (:mod:`efb_pin._stop`), a second one a
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
+import os
 import signal
 import sys
 from pathlib import Path
@@ -136,6 +136,8 @@ def _cmd_study(a) -> int:
     if a.dry_run:
         print(dry_run(expand(spec)))
         return 0
+    a._hint = lambda a: ("every task that finished is in the store; the same command resumes "
+                         "the study without redoing them")
     res = run(spec, a.out, executor=a.executor, workers=a.workers, ray_address=a.ray_address,
               progress=not a.quiet, train=not a.no_train)
     t = res["timings"]
@@ -231,43 +233,18 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-class _Terminated(KeyboardInterrupt):
-    """SIGTERM, raised where the program is so that clean-up runs (``finally`` blocks)."""
-
-
-def _on_sigterm(signum, frame):
-    raise _Terminated()
-
-
-@contextlib.contextmanager
-def _raise_on_sigterm():
-    """SIGTERM raises where the program is (the study's way: its pool and Ray shut down
-    on the exception; its workers do not check :func:`efb_pin._stop.check_stop`)."""
-    prev = None
-    try:
-        prev = signal.signal(signal.SIGTERM, _on_sigterm)
-    except ValueError:  # not the main thread: leave the signal alone
-        pass
-    try:
-        yield
-    finally:
-        if prev is not None:
-            signal.signal(signal.SIGTERM, prev)
-
-
 def _sigterm(exc: BaseException) -> bool:
-    return isinstance(exc, _Terminated) or getattr(exc, "signum", None) == signal.SIGTERM
+    return getattr(exc, "signum", None) == signal.SIGTERM
 
 
 def main(argv: list[str] | None = None, *, program: bool = False) -> int:
     """The command line; ``program``: this call is the whole process (:func:`program`), so
     signals stay harmless until it has exited (``stop_on_signals(until_exit=True)``)."""
     args = build_parser().parse_args(argv)
-    # collect, train, run and demo stop at their loops' next safe point (efb_pin._stop)
-    guard = (_raise_on_sigterm() if args.func is _cmd_study
-             else stop_on_signals(until_exit=program))
+    # every command stops at its loops' next safe point (efb_pin._stop): the study's between
+    # tasks (it ends its workers), the others between epochs, demonstrations, trials, ticks
     try:
-        with guard:
+        with stop_on_signals(until_exit=program):
             return args.func(args)
     except KeyboardInterrupt as exc:
         what = "terminated (SIGTERM)" if _sigterm(exc) else "interrupted"
@@ -288,8 +265,18 @@ def main(argv: list[str] | None = None, *, program: bool = False) -> int:
 
 
 def program() -> int:
-    """The ``efb-pin`` command (and ``python -m efb_pin.cli``): :func:`main` as the process."""
-    return main(program=True)
+    """The ``efb-pin`` command (and ``python -m efb_pin.cli``): :func:`main` as the process.
+
+    A stopped command (exit 130 or 143) leaves the interpreter at once, after its message:
+    what it keeps is written (atomically) by then, and the interpreter's own teardown (the
+    final garbage collection of torch's and the study's objects) took 2-3 s on a loaded
+    2-core machine, past the 2 s a stop may take."""
+    code = main(program=True)
+    if code in (130, 143):
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+    return code
 
 
 if __name__ == "__main__":

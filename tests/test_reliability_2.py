@@ -630,3 +630,25 @@ def test_7_a_ray_cluster_that_cannot_be_reached_is_one_line(tmp_path, monkeypatc
     err = capsys.readouterr().err
     assert code == 2 and "Traceback" not in err
     assert "cannot connect to the Ray cluster at 'ray://127.0.0.1:1'" in err
+
+
+def test_7_a_plain_ray_address_where_nothing_listens_is_refused_at_once(tmp_path, monkeypatch,
+                                                                        capsys):
+    """Ray retries a host:port for about two minutes; the study asks the port first."""
+    pytest.importorskip("ray")
+    import time
+
+    from efb_pin.cli import main
+
+    monkeypatch.setenv("EFB_PIN_CACHE", str(tmp_path / "store"))
+    t0 = time.perf_counter()
+    code = main(["study", "--preset", "smoke", "--executor", "ray", "--ray-address",
+                 "127.0.0.1:1", "--out", str(tmp_path / "out"), "--quiet"])
+    err = capsys.readouterr().err
+    assert code == 2 and "Traceback" not in err
+    assert "cannot connect to the Ray cluster at '127.0.0.1:1': nothing answers" in err
+    assert time.perf_counter() - t0 < 10
+    assert not (tmp_path / "store").exists() and not (tmp_path / "out").exists()
+    assert main(["study", "--preset", "smoke", "--executor", "ray", "--ray-address",
+                 "no-port", "--out", str(tmp_path / "out"), "--quiet"]) == 2
+    assert "must be host:port, ray://host:port, 'auto' or 'local'" in capsys.readouterr().err

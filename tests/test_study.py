@@ -189,6 +189,54 @@ def test_a_killed_study_resumes_without_redoing_finished_tasks(smoke, tmp_path):
     assert _result_files(out2) == _result_files(out_ref)
 
 
+
+def _running_in_group(pgid: int) -> list[int]:
+    """Pids of the live (not zombie) processes of process group ``pgid``, from /proc. (A
+    container's pid 1 may never reap an orphan: a zombie is not a running worker.)"""
+    pids = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue  # ended while we looked
+        if int(fields[2]) == pgid and fields[0] != "Z":
+            pids.append(int(stat.parent.name))
+    return pids
+
+
+@pytest.mark.integration
+def test_a_sigterm_stops_the_study_within_2_s_and_keeps_what_it_finished(smoke, tmp_path):
+    """The first SIGTERM (to the main process only, as `timeout` sends it) ends the study
+    within 2 s even while a training runs — its workers are ended, not awaited — and every
+    task that finished stays in the store: the rerun redoes none of them."""
+    store_ref, out_ref, _ = smoke
+    store, out = tmp_path / "store", tmp_path / "out"
+    _seed_store(store_ref, store)
+    proc = _study(store, out)
+    deadline = time.time() + 300
+    while time.time() < deadline and not (list((store / "eval").glob("*.json"))
+                                          and list(store.glob("lower_*.partial"))):
+        time.sleep(0.2)
+        assert proc.poll() is None, proc.communicate()[0]
+    finished = {p: p.stat().st_mtime_ns for p in (store / "eval").glob("*.json")}
+    t0 = time.perf_counter()
+    proc.send_signal(signal.SIGTERM)
+    proc.wait(timeout=30)  # the exit itself (the output pipe may close a little later)
+    seconds = time.perf_counter() - t0
+    text, _ = proc.communicate(timeout=30)
+    assert proc.returncode == 143, text
+    assert seconds <= 2.0, f"the study took {seconds:.1f} s to stop"
+    assert "terminated (SIGTERM); every task that finished is in the store" in text
+    assert "Traceback" not in text
+    time.sleep(1.0)
+    assert _running_in_group(proc.pid) == [], "a worker of the study is still running"
+
+    _finish(_study(store, out))
+    for p, mtime in finished.items():
+        assert p.stat().st_mtime_ns == mtime, f"{p.relative_to(store)} was evaluated again"
+    assert _result_files(out) == _result_files(out_ref)
+
+
 @pytest.mark.integration
 def test_ray_executor_gives_identical_result_files(smoke, tmp_path):
     pytest.importorskip("ray")

@@ -28,6 +28,7 @@ from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from .._stop import check_stop, stop_pending
 from ..errors import InvalidInput, check_choice
 from .spec import StudySpec
 from .tasks import CollectTask, EvalTask, RecordTask, TrainTask
@@ -155,6 +156,15 @@ def _worker_init(store: str) -> None:
     torch.set_num_threads(1)
 
 
+def _pool_worker_init(store: str) -> None:
+    """A local worker: the study's settings, and Ctrl-C left to the main process (a terminal
+    sends SIGINT to the whole process group; the main process ends the workers itself)."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _worker_init(store)
+
+
 def _do(task, store: str, *_deps):
     """Run one task in a worker (the same function for the pool and for Ray)."""
     _worker_init(store)
@@ -194,6 +204,8 @@ def run(
     Returns ``{"plan": Plan, "docs": {eval key: document}, "missing": [...], "timings": {...}}``.
     """
     check_choice("executor", executor, EXECUTORS)
+    if executor == "ray" and ray_address:
+        check_ray_address(ray_address)  # before any work: Ray itself retries for minutes
     if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
         raise InvalidInput(f"workers={workers!r} must be an int >= 1")
     out = Path(out)
@@ -372,60 +384,116 @@ def _run_local(plan: Plan, store: str, workers: int, progress: bool, train: bool
     ctx = mp.get_context("spawn")
     os.environ["EFB_PIN_CACHE"] = store
     max_trainings = max(1, workers // plan.spec.train_threads)
+    pool = ProcessPoolExecutor(workers, mp_context=ctx, initializer=_pool_worker_init,
+                               initargs=(store,))
     try:
-        with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_worker_init,
-                                 initargs=(store,)) as pool:
-            running: dict = {}
+        running: dict = {}
 
-            def submit(task):
-                prog.started(task)
-                running[pool.submit(_do, task, store)] = task
+        def submit(task):
+            prog.started(task)
+            running[pool.submit(_do, task, store)] = task
 
-            def drain(until_empty: bool, on_done=None):
-                while running:
-                    done, _ = wait(list(running), timeout=2.0, return_when=FIRST_COMPLETED)
-                    prog.poll()
-                    for f in done:
-                        task = running.pop(f)
-                        res = f.result()  # a failed task stops the study with its error
-                        kind = type(task).__name__.replace("Task", "").lower()
-                        stage_seconds[kind] += res["seconds"]
-                        _measure(measured, task, res["seconds"], res["result"])
-                        prog.finished(task)
-                        if on_done:
-                            on_done(task)
-                        if isinstance(task, EvalTask) and outputs is not None:
-                            outputs(False, stage_seconds)
-                    if not until_empty and done:
-                        return
+        def drain(until_empty: bool, on_done=None):
+            while running:
+                done, _ = wait(list(running), timeout=0.5, return_when=FIRST_COMPLETED)
+                check_stop()  # a SIGINT/SIGTERM under efb_pin._stop stops the study here
+                prog.poll()
+                for f in done:
+                    task = running.pop(f)
+                    res = f.result()  # a failed task stops the study with its error
+                    kind = type(task).__name__.replace("Task", "").lower()
+                    stage_seconds[kind] += res["seconds"]
+                    _measure(measured, task, res["seconds"], res["result"])
+                    prog.finished(task)
+                    if on_done:
+                        on_done(task)
+                    if isinstance(task, EvalTask) and outputs is not None:
+                        outputs(False, stage_seconds)
+                if not until_empty and done:
+                    return
 
-            for t in [*plan.collects, *plan.records]:
-                if not t.done():
-                    submit(t)
-            drain(True)
-            evals_of = defaultdict(list)
-            for ev in plan.evals:
-                evals_of[ev.train].append(ev)
-            pending_trains = [t for t in plan.trains if not t.done()] if train else []
-            ready = [ev for t in plan.trains if t.done() for ev in evals_of[t] if not ev.done()]
+        for t in [*plan.collects, *plan.records]:
+            if not t.done():
+                submit(t)
+        drain(True)
+        evals_of = defaultdict(list)
+        for ev in plan.evals:
+            evals_of[ev.train].append(ev)
+        pending_trains = [t for t in plan.trains if not t.done()] if train else []
+        ready = [ev for t in plan.trains if t.done() for ev in evals_of[t] if not ev.done()]
 
-            def after(task):
-                if isinstance(task, TrainTask):
-                    ready.extend(ev for ev in evals_of[task] if not ev.done())
+        def after(task):
+            if isinstance(task, TrainTask):
+                ready.extend(ev for ev in evals_of[task] if not ev.done())
 
-            while pending_trains or ready or running:
-                # evaluations first: they take seconds and their results are what users read
-                while ready and len(running) < workers:
-                    submit(ready.pop(0))
-                n_train = sum(isinstance(t, TrainTask) for t in running.values())
-                while pending_trains and n_train < max_trainings and len(running) < workers:
-                    submit(pending_trains.pop(0))
-                    n_train += 1
-                if running:
-                    drain(False, after)
+        while pending_trains or ready or running:
+            # evaluations first: they take seconds and their results are what users read
+            while ready and len(running) < workers:
+                submit(ready.pop(0))
+            n_train = sum(isinstance(t, TrainTask) for t in running.values())
+            while pending_trains and n_train < max_trainings and len(running) < workers:
+                submit(pending_trains.pop(0))
+                n_train += 1
+            if running:
+                drain(False, after)
+    except KeyboardInterrupt:
+        # A stop: do not wait for the running tasks (a training can take an hour). Queued
+        # tasks are cancelled and the workers ended; every task that finished is already in
+        # the store (written atomically; an ended training leaves only its .partial folder),
+        # so the same command resumes without redoing it.
+        workers_now = list((getattr(pool, "_processes", None) or {}).values())
+        pool.shutdown(wait=False, cancel_futures=True)  # (this forgets the processes)
+        _end_workers(workers_now)
+        raise
+    except BaseException:
+        # a failed task: the others running finish and are stored, nothing new starts
+        pool.shutdown(wait=True, cancel_futures=True)
+        raise
+    else:
+        pool.shutdown(wait=True)
     finally:
         prog.close()
     return dict(stage_seconds), measured
+
+
+def check_ray_address(address: str, timeout: float = 5.0) -> None:
+    """Refuse, in at most ``timeout`` s, a Ray address (``host:port`` or ``ray://host:port``)
+    where nothing listens: Ray's own connection attempt retries for about two minutes
+    before it fails. ``"auto"`` and ``"local"`` are left to Ray."""
+    import socket
+
+    from ..errors import EfbPinError
+
+    if address in ("auto", "local"):
+        return
+    hostport = address.split("://", 1)[-1].rstrip("/")
+    host, sep, port = hostport.rpartition(":")
+    if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise InvalidInput(f"--ray-address {address!r} must be host:port, ray://host:port, "
+                           "'auto' or 'local'")
+    try:
+        socket.create_connection((host.strip("[]"), int(port)), timeout=timeout).close()
+    except OSError as exc:
+        raise EfbPinError(f"cannot connect to the Ray cluster at {address!r}: nothing answers "
+                          f"at {host}:{port} ({exc.strerror or exc})") from None
+
+
+def _end_workers(procs: list, grace: float = 1.0) -> None:
+    """Terminate a pool's worker processes, then kill any still alive after ``grace`` s.
+
+    ``ProcessPoolExecutor`` has no public way to end running work; its ``_processes`` map
+    (pid -> process, a CPython detail stable since 3.2, emptied by ``shutdown``) is the only
+    handle on the workers: the caller reads it before the shutdown.
+    """
+    for p in procs:
+        if p.is_alive():
+            p.terminate()
+    end = time.perf_counter() + grace
+    for p in procs:
+        p.join(max(0.0, end - time.perf_counter()))
+        if p.is_alive():
+            p.kill()
+            p.join(0.5)
 
 
 def _run_ray(plan: Plan, store: str, workers: int, address: str | None, progress: bool,
@@ -473,7 +541,11 @@ def _run_ray(plan: Plan, store: str, workers: int, address: str | None, progress
         ray.get(data_refs)
         pending = list(refs)
         while pending:
-            done, pending = ray.wait(pending, num_returns=1, timeout=2.0)
+            done, pending = ray.wait(pending, num_returns=1, timeout=0.5)
+            if stop_pending():  # end the cluster's work of this study, then stop
+                for r in pending:
+                    ray.cancel(r, force=True)
+                check_stop()
             prog.poll()
             for r in done:
                 res = ray.get(r)
