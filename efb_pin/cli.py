@@ -109,8 +109,18 @@ def _cmd_run(a) -> int:
         recording = ups[0]
     else:
         recording = upper_recording(a.char, a.seed)
-    ev = evaluate(lower, recording, settings, trials, seed=a.seed + TRIAL_SEED, progress=True)
     info = {"character": a.char, "checkpoint": str(a.checkpoint), "model": lower.kind, "upper_content": lower.upper}
+    try:
+        ev = evaluate(lower, recording, settings, trials, seed=a.seed + TRIAL_SEED, progress=True)
+    except KeyboardInterrupt as stop:  # keep the trials that finished (issue 23)
+        part = getattr(stop, "evaluation", None)
+        if part is not None:
+            n = len(part.trials)
+            kept = info | {"stopped": True, "trials_requested": trials, "trials_finished": n}
+            save_evaluation(a.out, part, recording, kept, overwrite=a.overwrite)
+            a._hint = lambda a: (f"kept the {n} of {trials} trials that finished in {a.out} "
+                                 "(metrics.json says stopped: true)")
+        raise
     paths = save_evaluation(a.out, ev, recording, info, overwrite=a.overwrite)
     print(json.dumps(ev.summary, indent=2))
     print(diverged_text(ev.summary))

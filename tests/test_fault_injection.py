@@ -210,3 +210,56 @@ def test_sigterm_keeps_finished_demonstrations_and_says_so(tmp_path):
                            timeout=300)
     assert rerun.returncode == 0, rerun.stderr
     assert not partial.exists() and (tmp_path / "d.h5").is_file()
+
+
+@pytest.mark.integration
+def test_sigterm_keeps_the_finished_trials_of_a_run_and_says_so(outputs, tmp_path):
+    """SIGTERM during a long `run` (issue 23): it exits within 2 s, and the trials that had
+    finished are written (metrics.json says it stopped and how many finished), each as the
+    uninterrupted run gives it."""
+    import csv
+    import json
+
+    ref, _ = outputs
+    _inputs(tmp_path, ref)
+    args = ["run", "--checkpoint", "ckpt", "--char", "1", "--trials", "1000", "--upper-data",
+            "data.h5", "--out", "res"]
+    env = dict(os.environ, MPLBACKEND="Agg", PYTHONUNBUFFERED="1")
+    proc = subprocess.Popen([sys.executable, "-m", "efb_pin.cli", *args], cwd=tmp_path, env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    lines: list[str] = []
+    started = threading.Event()
+
+    def read():
+        for line in iter(proc.stderr.readline, ""):
+            lines.append(line)
+            if " 0/1000 trial" in line:  # the trials have begun (a trial takes ~0.3 s)
+                started.set()
+        started.set()
+
+    threading.Thread(target=read, daemon=True).start()
+    assert started.wait(300), "".join(lines)
+    time.sleep(3.0)
+    assert proc.poll() is None, "".join(lines)
+    t0 = time.perf_counter()
+    proc.send_signal(signal.SIGTERM)
+    code = proc.wait(60)
+    seconds = time.perf_counter() - t0
+    time.sleep(0.2)  # the reader's last lines
+    err = "".join(lines)
+    assert code == 143 and "Traceback" not in err, err
+    assert seconds <= 2.0, f"the run took {seconds:.1f} s to stop"
+    doc = json.loads((tmp_path / "res" / "metrics.json").read_text())
+    n = doc["info"]["trials_finished"]
+    assert doc["info"]["stopped"] is True and doc["info"]["trials_requested"] == 1000
+    assert 1 <= n < 1000 and doc["summary"]["n_trials"] == n
+    assert f"kept the {n} of 1000 trials that finished in res" in err
+    with open(tmp_path / "res" / "trials.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == n
+    # the same trials, uninterrupted (the first n seeds): equal rows
+    main(["run", "--checkpoint", str(tmp_path / "ckpt"), "--char", "1", "--trials", str(n),
+          "--upper-data", str(tmp_path / "data.h5"), "--out", str(tmp_path / "whole")])
+    with open(tmp_path / "whole" / "trials.csv") as f:
+        assert list(csv.DictReader(f)) == rows

@@ -138,7 +138,12 @@ def evaluate(
     progress: bool = False,
 ) -> Evaluation:
     """Run ``trials`` autonomous trials (seeds seed, seed+1, ...) of ``lower`` replaying the
-    upper layer's ``recording``, and compute the metrics."""
+    upper layer's ``recording``, and compute the metrics.
+
+    A stop (:class:`efb_pin._stop.StopRequested`, under ``efb-pin``'s signal handling) after
+    one trial or more has finished raises with ``.evaluation`` set to the
+    :class:`Evaluation` of the finished trials, so a caller can keep them (``efb-pin run``
+    writes them)."""
     from .._checks import MAX_TRIALS, check_instance, check_int
     from .._progress import progress_bar
 
@@ -150,11 +155,16 @@ def evaluate(
     rows = []
     run = first = None
     label = "w/ feedback" if settings.feedback else "w/o feedback"
-    for i in progress_bar(range(trials), desc=f"{recording.character!r} {label}", unit="trial",
-                        disable=not progress):
-        run = run_autonomous(lower, recording, settings, seed=seed + i)
-        rows.append(trial_metrics(run, recording, lower))
-        first = first or run
+    try:
+        for i in progress_bar(range(trials), desc=f"{recording.character!r} {label}",
+                              unit="trial", disable=not progress):
+            done = run_autonomous(lower, recording, settings, seed=seed + i)
+            rows.append(trial_metrics(done, recording, lower))
+            run, first = done, first or done
+    except KeyboardInterrupt as exc:  # a stop: the finished trials go with it
+        if rows:
+            exc.evaluation = Evaluation(rows, summarize(rows), run, settings, first)
+        raise
     return Evaluation(rows, summarize(rows), run, settings, first)
 
 
