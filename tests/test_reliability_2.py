@@ -93,7 +93,7 @@ def spec_dict(**top) -> dict:
 
 def test_5_a_spec_with_a_billion_trials_is_refused_when_it_is_read(tmp_path, monkeypatch, capsys):
     """It was a MemoryError traceback inside the worker pool."""
-    huge = rf"trials=1000000000 must be an integer from 1 to {MAX_TRIALS}"
+    huge = rf"trials=1000000000 must be an int from 1 to {MAX_TRIALS}"
     with pytest.raises(InvalidInput, match=huge):
         StudySpec.from_dict(spec_dict(trials=10**9))
     d = spec_dict()
@@ -123,7 +123,7 @@ def test_5_a_study_too_large_in_total_is_refused():
 def test_5_a_study_cannot_train_on_its_own_recordings():
     """The recordings are indices 100, 101, ... of the same collection: 101 demonstrations
     would teach the network the recording it is evaluated on."""
-    with pytest.raises(InvalidInput, match="n_demos=101 must be an integer from 2 to 100"):
+    with pytest.raises(InvalidInput, match="n_demos=101 must be an int from 2 to 100"):
         StudySpec.from_dict(spec_dict(n_demos=101))
 
 
@@ -135,7 +135,7 @@ def test_5_a_study_collection_seed_is_checked_against_its_recordings():
 @pytest.mark.parametrize("key, value", [("epochs", 10**9), ("recordings", 10**6),
                                         ("train_threads", 10**6)])
 def test_5_every_count_of_a_spec_is_bounded(key, value):
-    with pytest.raises(InvalidInput, match=f"{key}={value} must be an integer from 1 to"):
+    with pytest.raises(InvalidInput, match=f"{key}={value} must be an int from 1 to"):
         StudySpec.from_dict(spec_dict(**{key: value}))
 
 
@@ -652,3 +652,29 @@ def test_7_a_plain_ray_address_where_nothing_listens_is_refused_at_once(tmp_path
     assert main(["study", "--preset", "smoke", "--executor", "ray", "--ray-address",
                  "no-port", "--out", str(tmp_path / "out"), "--quiet"]) == 2
     assert "must be host:port, ray://host:port, 'auto' or 'local'" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("seed", [-(2**63) - 1, 2**64])
+def test_7_a_training_seed_has_one_range_in_a_study_and_in_train(tmp_path, capsys, seed):
+    """The study's training seeds and `efb-pin train --seed` go to the same place (torch):
+    the same range, the same words, in the dry run as in the run."""
+    from efb_pin.cli import main
+
+    spec = tmp_path / "s.toml"
+    spec.write_text(f'name = "t"\n[[part]]\nname = "main"\nnetworks = ["mlp"]\nseeds = [{seed}]\n'
+                    'characters = ["A"]\n')
+    words = "is not a valid seed; seeds are integers from -2**63 to 2**64 - 1"
+    assert main(["study", "--spec", str(spec), "--dry-run"]) == 2
+    assert f"seeds[0]={seed} {words}" in capsys.readouterr().err
+    assert main(["study", "--spec", str(spec), "--out", str(tmp_path / "o")]) == 2
+    assert f"seeds[0]={seed} {words}" in capsys.readouterr().err
+    assert main(["train", "--data", str(tmp_path / "none.h5"), "--seed", str(seed),
+                 "--out", str(tmp_path / "r")]) == 2
+    assert f"--seed={seed} {words}" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists() and not (tmp_path / "r").exists()
+
+
+def test_7_a_negative_training_seed_is_taken_by_a_study_as_by_train():
+    from efb_pin.study.spec import Part
+
+    assert Part("main", seeds=(-1, 0)).seeds == (-1, 0)

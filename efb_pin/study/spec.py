@@ -54,13 +54,13 @@ from ..operator.characters import SUPPORTED_CHARACTERS
 from .._checks import (
     MAX_EPOCHS,
     MAX_RECORDINGS,
-    MAX_SEED,
     MAX_STUDY_TRAININGS,
     MAX_STUDY_TRIALS,
     MAX_THREADS,
     MAX_TRIALS,
+    check_int,
     check_number,
-    short_repr,
+    check_seed,
 )
 from ..errors import InvalidInput, check_choice
 from ..learning.dataset import UPPER_CONTENTS
@@ -79,22 +79,13 @@ PRECISIONS = ("float32",)
 MAX_STUDY_DEMOS = 100
 
 
-def _int(name: str, v, lo: int = 0, hi: int | None = None) -> int:
-    """``v`` as an int >= ``lo`` (and <= ``hi``), else :class:`InvalidInput` naming it and
-    the range (each ``hi`` is justified where it is defined, in :mod:`efb_pin._checks`)."""
-    if isinstance(v, bool) or not isinstance(v, int) or v < lo or (hi is not None and v > hi):
-        need = f">= {lo}" if hi is None else f"from {lo} to {hi}"
-        raise InvalidInput(f"{name}={short_repr(v)} must be an integer {need}")
-    return v
-
-
 def _list(name: str, v, choices=None, kind=str) -> tuple:
     if not isinstance(v, (list, tuple)) or not v:
         raise InvalidInput(f"{name}={v!r} must be a non-empty list")
     out = []
-    for x in v:
-        if kind is int:  # the training seeds: torch takes up to 2**64 - 1
-            out.append(_int(f"{name}[...]", x, 0, MAX_SEED))
+    for i, x in enumerate(v):
+        if kind is int:  # the training seeds: the range of `efb-pin train --seed` (torch's)
+            out.append(check_seed(x, f"{name}[{i}]", minimum=-(2**63)))
         else:
             if not isinstance(x, str):
                 raise InvalidInput(f"{name} holds {x!r}; expected strings")
@@ -271,9 +262,9 @@ class Part:
         # gain they do not use) are one variant: run once, one row; the first is kept
         object.__setattr__(self, "runs", tuple(dict.fromkeys(runs)))
         if self.recordings is not None:
-            _int(f"part {self.name!r} recordings", self.recordings, 1, MAX_RECORDINGS)
+            check_int(self.recordings, f"part {self.name!r} recordings", 1, MAX_RECORDINGS)
         if self.trials is not None:
-            _int(f"part {self.name!r} trials", self.trials, 1, MAX_TRIALS)
+            check_int(self.trials, f"part {self.name!r} trials", 1, MAX_TRIALS)
         if self.train_sets is not None:
             if not isinstance(self.train_sets, (list, tuple)) or not self.train_sets:
                 raise InvalidInput(f"part {self.name!r}: train_sets={self.train_sets!r} must be a "
@@ -321,18 +312,18 @@ class StudySpec:
         if not isinstance(self.name, str) or not self.name:
             raise InvalidInput(f"study name={self.name!r} must be a non-empty string")
         check_choice("train_char", self.train_char, sorted(SUPPORTED_CHARACTERS))
-        _int("n_demos", self.n_demos, 2, MAX_STUDY_DEMOS)  # beyond: the recordings (see above)
-        _int("n_val", self.n_val, 1)
+        check_int(self.n_demos, "n_demos", 2, MAX_STUDY_DEMOS)  # beyond: the recordings (see above)
+        check_int(self.n_val, "n_val", 1)
         if self.n_val >= self.n_demos:
             raise InvalidInput(
                 f"n_val={self.n_val} must be smaller than n_demos={self.n_demos} (the rest train)"
             )
-        _int("collection_seed", self.collection_seed)
+        check_int(self.collection_seed, "collection_seed")
         # the bounds of efb_pin._checks, each justified there (time, memory)
-        _int("recordings", self.recordings, 1, MAX_RECORDINGS)
-        _int("trials", self.trials, 1, MAX_TRIALS)
-        _int("epochs", self.epochs, 1, MAX_EPOCHS)
-        _int("train_threads", self.train_threads, 1, MAX_THREADS)
+        check_int(self.recordings, "recordings", 1, MAX_RECORDINGS)
+        check_int(self.trials, "trials", 1, MAX_TRIALS)
+        check_int(self.epochs, "epochs", 1, MAX_EPOCHS)
+        check_int(self.train_threads, "train_threads", 1, MAX_THREADS)
         check_choice("precision", self.precision, PRECISIONS)
         parts = tuple(self.parts)
         if not parts or not all(isinstance(p, Part) for p in parts):
