@@ -263,3 +263,33 @@ def test_sigterm_keeps_the_finished_trials_of_a_run_and_says_so(outputs, tmp_pat
           "--upper-data", str(tmp_path / "data.h5"), "--out", str(tmp_path / "whole")])
     with open(tmp_path / "whole" / "trials.csv") as f:
         assert list(csv.DictReader(f)) == rows
+
+
+@pytest.mark.integration
+def test_sigterm_stops_a_long_training_within_2_s_and_keeps_its_partial_run(outputs, tmp_path):
+    """SIGTERM during `train --epochs 1000`: exit 143 within 2 s, the unfinished training's
+    best and last checkpoints kept in <out>.partial (loadable with allow_unfinished)."""
+    from efb_pin.learning.checkpoint import load_lower_layer
+
+    ref, _ = outputs
+    _inputs(tmp_path, ref)
+    args = ["train", "--data", "data.h5", *TRAIN, "--out", "run"]
+    args[args.index("--epochs") + 1] = "1000"
+    proc, seen, lines = start(args, tmp_path)
+    assert seen.wait(120), "the training never started"
+    partial = tmp_path / "run.partial"
+    deadline = time.time() + 120
+    while not (partial / "best.json").exists() and time.time() < deadline:
+        time.sleep(0.05)
+    assert proc.poll() is None, "".join(lines)
+    t0 = time.perf_counter()
+    proc.send_signal(signal.SIGTERM)
+    code = proc.wait(60)
+    seconds = time.perf_counter() - t0
+    time.sleep(0.2)
+    err = "".join(lines)
+    assert code == 143 and "Traceback" not in err, err
+    assert seconds <= 2.0, f"the training took {seconds:.1f} s to stop"
+    assert "the unfinished training is in" in err and not (tmp_path / "run").exists()
+    lower = load_lower_layer(partial, allow_unfinished=True)
+    assert lower.kind == "mlp"
