@@ -57,6 +57,15 @@ def pytest_configure(config: pytest.Config) -> None:
         torch.set_num_threads(max(1, (os.cpu_count() or 1) // int(workers)))
 
 
+@pytest.fixture(scope="module")
+def robot():
+    """The CRANE-X7 model (efb_pin.load_crane_x7()), one per test module: loading parses the
+    URDF (~50 ms), and a module may change a model's settings for its own tests."""
+    from efb_pin.dynamics import load_crane_x7
+
+    return load_crane_x7()
+
+
 @pytest.fixture(scope="session")
 def run_once(tmp_path_factory) -> Callable[[str, Callable[[Path], None]], Path]:
     """``run_once(name, build)``: the folder ``name``, filled by ``build(folder)`` once per

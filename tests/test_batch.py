@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import torch
 
-from efb_pin.dynamics import Plant, Whiteboard, load_crane_x7, pen_jacobian
+from efb_pin.dynamics import Plant, Whiteboard, pen_jacobian
 from efb_pin.dynamics.batch import BatchPlant
 from efb_pin.errors import InvalidInput
 from efb_pin.evaluation.trials import evaluate_batch
@@ -20,11 +20,6 @@ from efb_pin.learning import LowerLayer, Recipe, fit_normalizer, make_model
 from efb_pin.recording import ArmRecord
 
 FIELDS = ("theta", "omega", "tau", "command", "pen_xy", "ink")
-
-
-@pytest.fixture(scope="module")
-def robot():
-    return load_crane_x7()
 
 
 @pytest.fixture(scope="module")

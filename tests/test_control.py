@@ -36,11 +36,6 @@ MIN_IOU = 0.6
 
 
 @pytest.fixture(scope="module")
-def robot():
-    return load_crane_x7()
-
-
-@pytest.fixture(scope="module")
 def demos(robot):
     """One seeded demonstration each of 'A', '4' and 'B' (seed 0, index 0), recorded once."""
     return {c: record_demonstration(c, seed=0, index=0, robot=robot) for c in "A4B"}

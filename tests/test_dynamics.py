@@ -37,11 +37,6 @@ N_RANDOM = 20
 
 
 @pytest.fixture(scope="module")
-def robot():
-    return load_crane_x7()
-
-
-@pytest.fixture(scope="module")
 def board():
     return Whiteboard.horizontal()
 

@@ -8,18 +8,13 @@ import pytest
 from efb_pin.collect import record_demonstration
 from efb_pin.control.bilateral import BilateralController
 from efb_pin.control.hybrid import HybridController
-from efb_pin.dynamics import Plant, Whiteboard, load_crane_x7
+from efb_pin.dynamics import Plant, Whiteboard
 from efb_pin.episode import PHASES, Arm, Episode, Recorder, TimingRecorder, follower_episode
 from efb_pin.errors import InvalidInput, SimulationDiverged
 from efb_pin.presets import CRANE_X7_RIG
 from efb_pin.state import LOCKED_JOINT, STATE_DIM, USED_JOINTS, ArmState, arm_state
 
 N = 150
-
-
-@pytest.fixture(scope="module")
-def robot():
-    return load_crane_x7()
 
 
 def test_timing_recorder_records_the_same_and_times_every_phase(robot):

@@ -5,13 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from efb_pin.dynamics import Plant, Whiteboard, load_crane_x7, pen_jacobian
+from efb_pin.dynamics import Plant, Whiteboard, pen_jacobian
 from efb_pin.errors import InvalidInput, SimulationDiverged
-
-
-@pytest.fixture(scope="module")
-def robot():
-    return load_crane_x7()
 
 
 def pressing_plant(robot, steps=100):

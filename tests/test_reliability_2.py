@@ -60,11 +60,6 @@ FAST = settings(
 )
 
 
-@pytest.fixture(scope="module")
-def robot():
-    return load_crane_x7()
-
-
 def no_simulation(monkeypatch):
     """Make every simulation and training entry point fail the test: a check must come first."""
 

@@ -12,14 +12,9 @@ import numpy as np
 import pytest
 import umsgpack
 
-from efb_pin.dynamics import CRANE_X7_WRITING_POSE, Whiteboard, load_crane_x7
+from efb_pin.dynamics import CRANE_X7_WRITING_POSE, Whiteboard
 from efb_pin.errors import FileExistsRefused, InvalidInput
 from efb_pin.viz import show
-
-
-@pytest.fixture(scope="module")
-def robot():
-    return load_crane_x7()
 
 
 @pytest.fixture
