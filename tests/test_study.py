@@ -280,12 +280,14 @@ def test_a_store_from_another_cpu_is_reused_and_says_so(smoke, tmp_path):
     assert "AMD EPYC 7B12; torch AVX2; OpenBLAS Zen" in html and "not bit for bit" in html
 
 
-def test_progress_survives_tasks_that_take_longer_than_estimated(capsys):
+def test_progress_survives_tasks_that_take_longer_than_estimated(capsys, tmp_path, monkeypatch):
     """The bar's total is an estimate: a study whose tasks overrun it must still close
     (tqdm drops the total once n passes it; a format spec on it raised at the very end)."""
     from efb_pin.study.runner import _Progress
 
+    monkeypatch.setenv("EFB_PIN_CACHE", str(tmp_path / "store"))  # every task still to do
     plan = expand(PRESETS["smoke"])
+    assert plan.collects and all(not t.done() for t in plan.trains)
     prog = _Progress(plan, enabled=True)
     for t in list(prog.todo):
         prog.todo[t] *= 10  # each task reports ten times its estimate
