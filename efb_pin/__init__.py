@@ -48,6 +48,11 @@ from .presets import (
 )
 from .run_settings import FeedbackLaw, RunSettings, UpperTiming
 
+import sys as _sys
+
+if "gymnasium" in _sys.modules:  # cheap then: gym.make("efb_pin/CharacterWriting-v0") works
+    from . import gym as gym  # noqa: E402 (registers the environment; see efb_pin.gym)
+
 # The learning side imports torch: loaded on first use, so that `import efb_pin` stays light.
 _LAZY = {
     "LowerLayer": "efb_pin.learning.lower_layer",

@@ -406,6 +406,7 @@ class Episode:
         self._command = [arm.controller.command for arm in self.arms]
         self._step = [arm.plant.step for arm in self.arms]
         self._no_hand = (None,) * len(self.arms)
+        self._tau_ext = self._no_hand  # the hand's torques of the tick under way
 
     def __getitem__(self, name: str) -> Arm:
         """The arm called ``name``."""
@@ -420,7 +421,8 @@ class Episode:
         return self.k * self.dt
 
     def tick(self) -> None:
-        """One control period for every arm (sense → partner → command → plant step), recorded.
+        """One control period for every arm (sense → partner → command → plant step), recorded:
+        ``act(sense())``.
 
         Raises :class:`~efb_pin.errors.SimulationDiverged` from a plant step of one arm (a
         batch records it and stops the arm: its rows are dropped, see the module
@@ -428,21 +430,39 @@ class Episode:
         step. The recorder must have room for the row: :meth:`run` makes it (or call
         ``recorder.reserve``).
         """
+        self.act(self.sense())
+
+    def sense(self) -> list[ArmState]:
+        """The first half of :meth:`tick` k: record the boards, the hand's torques, the
+        encoders read and each controller's observers updated; returns what each arm
+        sensed (states of (7,) arrays, (b, 7) for the b arms of a batch still running).
+
+        :meth:`act` with these states must follow before the next ``sense``. The two halves
+        are public so that a caller can stand between them: the Gymnasium environment
+        (:mod:`efb_pin.gym`) hands the sensed state of every network step to a policy and
+        steers the follower with its answer, through this one tick.
+        """
         k, arms, rec = self.k, self.arms, self.recorder
         rec.begin(k, arms)
-        tau_ext = self.hand(k, arms) if self.hand is not None else self._no_hand
+        self._tau_ext = self.hand(k, arms) if self.hand is not None else self._no_hand
         rec.phase("hand")
         thetas = [measure() for measure in self._measure]
         rec.phase("encoders")
         states = [sense(theta) for sense, theta in zip(self._sense, thetas)]
         rec.phase("observers")
         rec.sensed(k, states)
+        return states
+
+    def act(self, states: Sequence[ArmState]) -> None:
+        """The second half of :meth:`tick` k, given what :meth:`sense` returned: the partner
+        rule, each controller's command, the plants' step (see :meth:`tick`)."""
+        k, arms, rec = self.k, self.arms, self.recorder
         partners = self.partners(k, states)
         rec.phase("partner")
         tau_refs = [command(p.theta, p.omega, p.tau) for command, p in zip(self._command, partners)]
         rec.phase("control law")
         rec.commanded(k, partners, tau_refs)
-        for i, (step, tau_ref, ext) in enumerate(zip(self._step, tau_refs, tau_ext)):
+        for i, (step, tau_ref, ext) in enumerate(zip(self._step, tau_refs, self._tau_ext)):
             if self._batched[i]:
                 rows = arms[i].plant.rows
                 stopped = step(tau_ref, ext)

@@ -45,8 +45,8 @@ LAYERS: tuple[tuple[tuple[str, ...], ...], ...] = (
     (("efb_pin.learning",), ("efb_pin.hierarchy",)),
     # 8: the paper's evaluation (runs the hierarchy with learned lower layers)
     (("efb_pin.evaluation",),),
-    # 9: studies and the meshcat viewer
-    (("efb_pin.study",), ("efb_pin.viz",)),
+    # 9: studies, the meshcat viewer, the writing task for Gymnasium clients
+    (("efb_pin.study",), ("efb_pin.viz",), ("efb_pin.gym",)),
     # 10: the programs and the flat public API
     (("efb_pin.demo", "efb_pin.demo_study", "efb_pin.cli", "efb_pin"),),
 )

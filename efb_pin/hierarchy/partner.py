@@ -38,12 +38,68 @@ from ..state import TAU, ArmState, arm_state
 from .error_feedback import ErrorFeedback
 from .upper_layer import ReplayedUpperLayer
 
-__all__ = ["CALL_KEYS", "LowerLayerPartner"]
+__all__ = ["CALL_KEYS", "LeaderCommand", "LowerLayerPartner"]
 
 CALL_KEYS = ("j", "k", "f_j", "target", "reference", "prediction", "correction", "f_in",
              "f_hat")
 """What the partner records per network step of each trial (see
 :class:`~efb_pin.hierarchy.runtime.AutonomousRun`'s ``calls``)."""
+
+
+class LeaderCommand:
+    """The leader state the follower is steered toward between network steps, for one trial
+    or B in lockstep: set at each network step (:meth:`update`, at tick k with l̂(j+1)),
+    read every tick (:meth:`at`).
+
+    With ``command="interpolate"`` the command at tick k moves linearly from l̂(j) (at the
+    tick of the update) to l̂(j+1) (``stride`` ticks later): (1 − w)·l̂(j) + w·l̂(j+1),
+    w = (k − k_update)/stride; with ``"hold"`` it is l̂(j+1) from the update on.
+    :class:`LowerLayerPartner` steers the follower with it, and so does the Gymnasium
+    environment (:mod:`efb_pin.gym`), whose action is l̂(j+1).
+
+    Args:
+        start: the command before the first update, (b, 18) [θ, θ̇, τ of the used joints].
+        stride: ticks (2 ms) per network step.
+        command: one of :data:`~efb_pin.run_settings.COMMAND_MODES`.
+    """
+
+    def __init__(self, start: np.ndarray, stride: int, command: str):
+        if command not in COMMAND_MODES:
+            raise InvalidInput(f"command={command!r} is not valid; choose one of "
+                               f"{list(COMMAND_MODES)}")
+        self.stride = int(stride)
+        self.interpolate = command == "interpolate"
+        self.l_prev = np.array(start, dtype=np.float64)  # (b, 18): l̂(j) of each trial
+        self.l_next = self.l_prev.copy()  # l̂(j+1)
+        self.k_call = 0
+
+    @classmethod
+    def from_upper(cls, upper: ReplayedUpperLayer, n: int, stride: int,
+                   command: str) -> LeaderCommand:
+        """The command of ``n`` trials before their first network step: where the upper
+        layer's recording starts (its full state at step 0), pressing with no force."""
+        start = upper.full_state(0)
+        start[TAU] = 0.0
+        return cls(np.repeat(start[None], n, axis=0), stride, command)
+
+    def update(self, k: int, l_hat: np.ndarray) -> None:
+        """The network step at tick ``k`` predicted ``l_hat`` = l̂(j+1), (b, 18)."""
+        self.l_prev = self.l_next if self.interpolate else l_hat
+        self.l_next = l_hat
+        self.k_call = k
+
+    def at(self, k: int, single: bool) -> ArmState:
+        """The command at tick ``k``: (7,) arrays for one arm (``single``), else (b, 7)."""
+        if self.interpolate and self.stride > 1:
+            w = (k - self.k_call) / self.stride
+            cmd = (1.0 - w) * self.l_prev + w * self.l_next
+        else:
+            cmd = self.l_next
+        return ArmState.from_channels(cmd[0] if single else cmd)
+
+    def select(self, keep: np.ndarray) -> None:
+        """Keep only the batch rows ``keep`` (a mask over the running trials)."""
+        self.l_prev, self.l_next = self.l_prev[keep], self.l_next[keep]
 
 
 class LowerLayerPartner:
@@ -65,6 +121,7 @@ class LowerLayerPartner:
         calls: per trial, what each network step saw and made (lists, keys
             :data:`CALL_KEYS`).
         trials: the trials still running, in the order of the batch rows.
+        command: the :class:`LeaderCommand` steering the follower between network steps.
     """
 
     def __init__(self, lower, feedbacks: Sequence[ErrorFeedback], upper: ReplayedUpperLayer,
@@ -72,11 +129,7 @@ class LowerLayerPartner:
         feedbacks = list(feedbacks)
         if not feedbacks or not all(isinstance(fb, ErrorFeedback) for fb in feedbacks):
             raise InvalidInput("feedbacks must hold one ErrorFeedback per trial (at least one)")
-        if command not in COMMAND_MODES:
-            raise InvalidInput(f"command={command!r} is not valid; choose one of "
-                               f"{list(COMMAND_MODES)}")
         self.lower, self.stride, self.exact = lower, int(stride), bool(exact)
-        self.interpolate = command == "interpolate"
         self.feedbacks = feedbacks
         shared = _SharedUpper(upper)  # every trial asks for the same step j: computed once
         for fb in feedbacks:
@@ -87,12 +140,7 @@ class LowerLayerPartner:
         self._two_pass = feedbacks[0].reading == "two_pass" and feedbacks[0].active
         self.trials = list(range(n))
         self.calls: list[dict[str, list]] = [{key: [] for key in CALL_KEYS} for _ in feedbacks]
-        # before the first call, steer to where the recording starts, pressing with no force
-        start = upper.full_state(0)
-        start[TAU] = 0.0
-        self.l_prev = np.repeat(start[None], n, axis=0)  # (b, 18): l̂(j) of each trial
-        self.l_next = self.l_prev.copy()  # l̂(j+1)
-        self.k_call = 0
+        self.command = LeaderCommand.from_upper(upper, n, stride, command)
         self._states = None  # the B rows' recurrent states (step_batch)
 
     def reset(self) -> None:
@@ -106,7 +154,7 @@ class LowerLayerPartner:
         """Keep only the batch rows ``keep`` (a mask over the running trials)."""
         keep = np.asarray(keep, dtype=bool)
         self.trials = [t for t, kept in zip(self.trials, keep) if kept]
-        self.l_prev, self.l_next = self.l_prev[keep], self.l_next[keep]
+        self.command.select(keep)
         if self._states is not None:
             self._states = [st for st, kept in zip(self._states, keep) if kept]
 
@@ -156,15 +204,8 @@ class LowerLayerPartner:
                                                 st.prediction, st.correction, st.f_in,
                                                 f_hat[i])):
                     self.calls[t][key].append(val)
-            self.l_prev = self.l_next if self.interpolate else l_hat
-            self.l_next = l_hat
-            self.k_call = k
-        if self.interpolate and stride > 1:
-            w = (k - self.k_call) / stride
-            cmd = (1.0 - w) * self.l_prev + w * self.l_next
-        else:
-            cmd = self.l_next
-        return (ArmState.from_channels(cmd[0] if single else cmd),)
+            self.command.update(k, l_hat)
+        return (self.command.at(k, single),)
 
 
 class _Row:

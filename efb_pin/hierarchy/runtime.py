@@ -59,7 +59,7 @@ from ..state import OMEGA, STATE_DIM, TAU, THETA, USED_JOINTS
 from .partner import LowerLayerPartner
 from .trial import trial_setup
 
-__all__ = ["RUNTIME_VERSION", "AutonomousRun", "run_autonomous", "run_batch"]
+__all__ = ["RUNTIME_VERSION", "AutonomousRun", "recorded_run", "run_autonomous", "run_batch"]
 
 RUNTIME_VERSION = "1"
 """Identity of an autonomous run's computation (plant, control, runtime, metrics) for the
@@ -191,22 +191,41 @@ def _run(lower, recording, settings, seeds, robot, board, gains, substeps, exact
     episode.run(T)
 
     plant = episode["follower"].plant
+    return [recorded_run(rec, plant, i, seed, settings, setup.timing, T, push,
+                         {key: np.array(v) for key, v in partner.calls[i].items()})
+            for i, seed in enumerate(seeds)]
+
+
+def recorded_run(rec: BatchRecorder, plant, i: int, seed: int, settings: RunSettings,
+                 timing: UpperTiming, length: int, push=None, calls: dict | None = None
+                 ) -> AutonomousRun:
+    """Trial ``i`` of an episode of followers (:func:`~efb_pin.episode.follower_trials`) as
+    an :class:`AutonomousRun`: what ``rec`` (a :class:`~efb_pin.episode.BatchRecorder` with
+    partners, arm ``"follower"``) kept of it and its ``plant``'s ink trace (a
+    :class:`~efb_pin.dynamics.batch.BatchPlant` or :class:`~efb_pin.episode.PlantRows`).
+
+    Args:
+        rec, plant: the episode's recorder and follower plant.  i: the trial's row.
+        seed: its seed.  settings, timing: the run's settings and upper timing.
+        length: the recording's samples.  push: the run's :class:`~.trial.Push` or None.
+        calls: the network steps' records (default: none).
+
+    The runner (:func:`run_batch`) and the Gymnasium environment (:mod:`efb_pin.gym`) both
+    make their runs with it, so that a run reads the same whichever drove the follower.
+    """
     used = list(USED_JOINTS)
-    runs = []
-    for i, seed in enumerate(seeds):
-        xy, ink = plant.ink_trace(i)
-        exc = plant.diverged[i]
-        m = int(rec.lengths["follower"][i])
-        command = np.empty((m, STATE_DIM))  # C order, as every other array of the run
-        for part, key in zip((THETA, OMEGA, TAU), ("theta", "omega", "tau")):
-            command[:, part] = rec.trial(f"follower/partner_{key}", i)[:, used]
-        runs.append(AutonomousRun(
-            theta=rec.trial("follower/theta", i).copy(),
-            omega=rec.trial("follower/omega", i).copy(),
-            tau=rec.trial("follower/tau", i).copy(), command=command, pen_xy=xy, ink=ink,
-            calls={key: np.array(v) for key, v in partner.calls[i].items()},
-            settings=settings, seed=int(seed), timing=setup.timing,
-            diverged=None if exc is None else str(exc), length=T,
-            extra={"push_window_s": list(push.window) if push is not None else None},
-        ))
-    return runs
+    xy, ink = plant.ink_trace(i)
+    exc = plant.diverged[i]
+    m = int(rec.lengths["follower"][i])
+    command = np.empty((m, STATE_DIM))  # C order, as every other array of the run
+    for part, key in zip((THETA, OMEGA, TAU), ("theta", "omega", "tau")):
+        command[:, part] = rec.trial(f"follower/partner_{key}", i)[:, used]
+    return AutonomousRun(
+        theta=rec.trial("follower/theta", i).copy(),
+        omega=rec.trial("follower/omega", i).copy(),
+        tau=rec.trial("follower/tau", i).copy(), command=command, pen_xy=xy, ink=ink,
+        calls={} if calls is None else calls,
+        settings=settings, seed=int(seed), timing=timing,
+        diverged=None if exc is None else str(exc), length=length,
+        extra={"push_window_s": list(push.window) if push is not None else None},
+    )

@@ -50,8 +50,10 @@ class TrialSetup:
     push: Push | None
 
     def feedback(self) -> ErrorFeedback:
-        """A fresh error feedback for one trial."""
+        """A fresh error feedback for one trial (a setup with a lower layer only)."""
         s, lower = self.settings, self.lower
+        if lower is None:
+            raise InvalidInput("a TrialSetup without a lower layer has no error feedback")
         scale = None if s.law.law == "p" else lower.normalizer.f_std[list(lower.upper_channels)]
         return ErrorFeedback(self.upper, s.reading, s.law, s.feedback, scale=scale)
 
@@ -97,10 +99,18 @@ def trial_setup(
     substeps: int | None = None,
 ) -> TrialSetup:
     """The :class:`TrialSetup` of ``lower`` replaying ``recording`` under ``settings``;
-    robot, board, gains and substeps default to those the recording was made with."""
-    from .._checks import MAX_SUBSTEPS, check_instance, check_int
+    robot, board, gains and substeps default to those the recording was made with.
 
-    check_lower(lower)
+    ``lower=None`` sets up the world alone, for a policy that is not a lower layer (the
+    Gymnasium environment, :mod:`efb_pin.gym`): the upper layer answers all 18 channels,
+    a network step is 10 samples (20 ms at 2 ms), the timing is the settings' H and R or
+    else the paper's (10, 10), and :meth:`TrialSetup.feedback` is not available.
+    """
+    from .._checks import MAX_SUBSTEPS, check_instance, check_int
+    from ..state import STATE_DIM
+
+    if lower is not None:
+        check_lower(lower)
     if not isinstance(recording, Demonstration):
         raise InvalidInput(f"recording must be a Demonstration, got {type(recording).__name__}")
     if not isinstance(settings, RunSettings):
@@ -117,14 +127,20 @@ def trial_setup(
     board, robot = faulty_plant(board, robot, settings)
     gains = gains or recorded_gains(recording)
     substeps = substeps or int(recording.meta.get("substeps", 2))
-    stride = lower.recipe.stride if lower.recipe is not None else 10
-    if lower.recipe is not None and not np.isclose(recording.dt, lower.recipe.dt, rtol=1e-9):
+    recipe = lower.recipe if lower is not None else None
+    stride = recipe.stride if recipe is not None else 10
+    if recipe is not None and not np.isclose(recording.dt, recipe.dt, rtol=1e-9):
         raise InvalidInput(
             f"the recording's dt={recording.dt} s differs from the lower layer's training "
-            f"dt={lower.recipe.dt} s: its stride of {stride} samples would not be 20 ms"
+            f"dt={recipe.dt} s: its stride of {stride} samples would not be 20 ms"
         )
-    timing = settings.timing_for(lower)
-    upper = ReplayedUpperLayer(recording, lower.upper_channels, timing, stride)
+    if lower is not None:
+        timing, channels = settings.timing_for(lower), lower.upper_channels
+    else:
+        paper = UpperTiming()
+        timing = UpperTiming(settings.horizon or paper.horizon, settings.refresh or paper.refresh)
+        channels = tuple(range(STATE_DIM))
+    upper = ReplayedUpperLayer(recording, channels, timing, stride)
     push = make_push(recording, robot, board, settings)
     return TrialSetup(recording, settings, lower, robot, board, gains, substeps, stride, timing,
                       upper, push)

@@ -1,0 +1,203 @@
+"""The writing task as a Gymnasium environment (efb_pin.gym): the env steps the runtime's
+tick, an episode driven by the trained lower layer is run_autonomous to the bit, the error
+feedback wraps any policy, the vector env's rows are the single env's, and Gymnasium's and
+Stable-Baselines3's checkers accept it."""
+
+from __future__ import annotations
+
+import dataclasses
+import subprocess
+import sys
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+from numpy.testing import assert_array_equal
+
+import efb_pin.gym  # noqa: F401 (registers the environment)
+from efb_pin.collect import record_demonstration
+from efb_pin.errors import InvalidInput
+from efb_pin.evaluation.trials import trial_metrics
+from efb_pin.gym.env import METRIC_KEYS, UPPER_INDEX, CharacterWritingEnv
+from efb_pin.gym.policies import ErrorFeedbackPolicy, LowerLayerPolicy
+from efb_pin.hierarchy.runtime import run_autonomous
+from efb_pin.learning import Recipe, load_lower_layer, train_lower_layer
+from efb_pin.recording import ArmRecord, Demonstration
+from efb_pin.run_settings import FeedbackLaw, RunSettings
+from efb_pin.state import arm_state
+
+SHORT = 1200  # samples (2.4 s) of the recording: 120 network steps
+
+
+def prefix(demo: Demonstration, T: int) -> Demonstration:
+    def arm(a: ArmRecord) -> ArmRecord:
+        return ArmRecord(a.theta[:T], a.omega[:T], a.tau[:T], a.tau_ref[:T])
+
+    return dataclasses.replace(demo, leader=arm(demo.leader), follower=arm(demo.follower),
+                               board_force=demo.board_force[:T], pen_tip=demo.pen_tip[:T],
+                               pen_xy=demo.pen_xy[:T], ink=demo.ink[:T])
+
+
+@pytest.fixture(scope="module")
+def upper() -> Demonstration:
+    return prefix(record_demonstration("A", 0, 0), SHORT + 5)  # not a multiple of 10
+
+
+@pytest.fixture(scope="module")
+def mlp(upper, tmp_path_factory):
+    """An MLP trained two epochs on the demonstration (a real training, not random weights)."""
+    out = tmp_path_factory.mktemp("gym") / "run"
+    train_lower_layer([upper], [upper], "mlp", "theta,dtheta,tau", recipe=Recipe(epochs=2),
+                      out_dir=out, progress=False)
+    return load_lower_layer(out)
+
+
+def leader_replay(rec: Demonstration):
+    """A policy steering to the recorded leader's next network-step state."""
+    L = arm_state(rec.leader)[::10]
+
+    def act(obs, j):
+        return L[min(j + 1, len(L) - 1)]
+
+    return act
+
+
+def run_env(env, policy, seed, options=None):
+    obs, _ = env.reset(seed=seed, options=options)
+    if hasattr(policy, "reset"):
+        policy.reset()
+    j, rewards = 0, []
+    while True:
+        a = policy(obs, j) if hasattr(policy, "__code__") else policy(obs)
+        obs, r, term, trunc, info = env.step(a)
+        rewards.append(r)
+        j += 1
+        if term or trunc:
+            return info, np.array(rewards), j
+
+
+def assert_same_run(a, b):
+    for key in ("theta", "omega", "tau", "command", "pen_xy", "ink"):
+        assert_array_equal(getattr(a, key), getattr(b, key), err_msg=key)
+    assert a.diverged == b.diverged
+
+
+@pytest.mark.parametrize("settings", [
+    RunSettings(),
+    RunSettings(feedback=False),
+    RunSettings(reading="two_pass", law=FeedbackLaw("pi", kp=0.5, ki=5.0)),
+    RunSettings(reading="literal", command="hold", push_force=3.0, board_offset=0.001),
+], ids=["previous", "off", "two_pass-pi", "literal-hold-push"])
+def test_lower_layer_episode_is_run_autonomous(mlp, upper, settings):
+    """The paper's runtime through the env: the same trajectory and metrics, bit for bit."""
+    torch.set_num_threads(1)
+    ref = run_autonomous(mlp, upper, settings, seed=7)
+    world = {k: getattr(settings, k) for k in ("command", "push_force", "board_offset")}
+    env = CharacterWritingEnv(recording=upper, **world)
+    info, rewards, steps = run_env(env, LowerLayerPolicy(mlp, settings), 7)
+    assert steps == len(range(0, len(upper), 10))
+    assert_same_run(info["run"], ref)
+    expected = trial_metrics(ref, upper)
+    for key in METRIC_KEYS:
+        assert info[key] == expected[key]
+    # the reward is the squared angle error to the upper layer at each network step
+    assert np.all(rewards <= 0) and np.isfinite(rewards).all()
+
+
+def test_error_feedback_policy_corrects_any_predictor(upper):
+    """A predictor that always predicts the held target: the paper's correction (previous
+    reading, g = 1) is f_upper(j) − f_upper(j+10-held) from the second step on."""
+    seen = []
+
+    def predict(obs):
+        seen.append(obs["upper_target"].copy())
+        return obs["upper_target"], np.zeros(18)  # f̂ = 0: the error is the upper state
+
+    pol = ErrorFeedbackPolicy(predict, law=FeedbackLaw("p", kp=0.5))
+    env = CharacterWritingEnv(recording=upper)
+    obs, _ = env.reset(seed=0)
+    pol.reset()
+    raw = []
+    for _ in range(3):
+        raw.append(obs)
+        obs, *_ = env.step(np.clip(pol(obs), env.action_space.low, env.action_space.high))
+    assert_array_equal(seen[0], raw[0]["upper_target"])  # first step: no prediction yet
+    for j in (1, 2):  # target + 0.5·(f_upper(j) − 0), f_upper(j) = the previous upper_next
+        assert_array_equal(seen[j], raw[j]["upper_target"] + 0.5 * raw[j - 1]["upper_next"])
+
+
+def test_leader_replay_writes_and_spaces(upper):
+    env = gym.make("efb_pin/CharacterWriting-v0", recording=upper, render_mode="rgb_array")
+    obs, info = env.reset(seed=1)
+    assert set(obs) == {"agent_pos", "upper_target", "upper_next", "pen"}
+    assert env.observation_space.contains(obs)
+    # the start: the target is the recording's follower state 10 network steps ahead
+    assert_array_equal(obs["upper_target"], arm_state(upper.follower)[100])
+    assert_array_equal(obs["upper_next"], arm_state(upper.follower)[10])
+    info, rewards, steps = run_env(env, leader_replay(upper), 1)
+    assert info["diverged"] is None and info["iou_4mm"] > 0.3
+    assert info["is_success"] == (info["iou_2mm"] >= 0.4)
+    img = env.render()
+    assert img.dtype == np.uint8 and img.ndim == 3 and (img == 0).any()  # black ink drawn
+
+
+def test_out_of_bounds_actions_are_clipped_and_counted(upper):
+    env = CharacterWritingEnv(recording=upper, pen=False)
+    obs, _ = env.reset(seed=0)
+    assert "pen" not in obs
+    a = np.clip(obs["upper_target"], env.action_space.low, env.action_space.high)
+    _, _, _, _, info = env.step(a)
+    assert info["clipped"] == 0
+    _, _, _, _, info = env.step(a + np.r_[np.zeros(12), np.full(6, 1e3)])  # 1 kN·m
+    assert info["clipped"] == 1
+    with pytest.raises(InvalidInput, match="shape"):
+        env.step(np.zeros(5))
+    with pytest.raises(InvalidInput, match="unknown reset options"):
+        env.reset(options={"feedback_gain": 2.0})
+
+
+def test_default_recording_is_the_studys_upper_recording():
+    from efb_pin.study.store import UPPER_INDEX as STUDY_UPPER_INDEX
+
+    assert UPPER_INDEX == STUDY_UPPER_INDEX
+
+
+def test_env_checkers_pass(upper):
+    from gymnasium.utils.env_checker import check_env
+    from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+    check_env(CharacterWritingEnv(recording=prefix(upper, 100)), skip_render_check=True)
+    sb3_check_env(CharacterWritingEnv(recording=prefix(upper, 100)), warn=False)
+
+
+def test_vector_env_rows_are_the_single_envs(upper):
+    """Four trials in lockstep on the batched plant: each row the single env's episode."""
+    rec = prefix(upper, 400)
+    venv = gym.make_vec("efb_pin/CharacterWriting-v0", num_envs=4, recording=rec)
+    obs, _ = venv.reset(seed=[3, 4, 5, 6])
+    act = leader_replay(rec)
+    j, rewards = 0, []
+    while True:
+        a = np.repeat(act(None, j)[None], 4, axis=0)
+        obs, r, term, trunc, info = venv.step(a)
+        rewards.append(r)
+        j += 1
+        if np.all(term | trunc):
+            break
+    env = CharacterWritingEnv(recording=rec)
+    for b, seed in enumerate((3, 4, 5, 6)):
+        single, rew, _ = run_env(env, act, seed)
+        assert_same_run(venv.unwrapped.trials.run(b), single["run"])
+        assert_array_equal(np.array(rewards)[:, b], rew)
+        assert info["iou_2mm"][b] == single["iou_2mm"]
+
+
+def test_import_efb_pin_loads_no_gymnasium():
+    code = "import sys, efb_pin; print('gymnasium' in sys.modules, 'torch' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.split() == ["False", "False"]
+    code = ("import gymnasium, efb_pin, sys; print('efb_pin/CharacterWriting-v0' in "
+            "gymnasium.registry, 'torch' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.split() == ["True", "False"]
