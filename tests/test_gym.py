@@ -201,3 +201,99 @@ def test_import_efb_pin_loads_no_gymnasium():
             "gymnasium.registry, 'torch' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.split() == ["True", "False"]
+
+
+@pytest.mark.integration
+def test_stable_baselines3_trains_and_its_episode_is_scored(upper):
+    """PPO trains a few thousand steps on the env; its policy's episode gets the paper's
+    metrics, the same as trial_metrics of the run it made."""
+    from stable_baselines3 import PPO
+
+    rec = prefix(upper, 600)  # 60 network steps, inked
+    env = CharacterWritingEnv(recording=rec)
+    model = PPO("MultiInputPolicy", env, n_steps=512, batch_size=128, n_epochs=2, seed=0,
+                device="cpu", verbose=0)
+    model.learn(total_timesteps=2048)
+    obs, _ = env.reset(seed=11)
+    while True:
+        action, _ = model.predict(obs, deterministic=True)
+        obs, _, term, trunc, info = env.step(action)
+        if term or trunc:
+            break
+    expected = trial_metrics(info["run"], rec)
+    for key in METRIC_KEYS:
+        assert info[key] == expected[key]
+    assert info["is_success"] == (info["diverged"] is None and info["iou_2mm"] >= 0.4)
+
+
+# ----------------------------------------------------------------------------- the pieces
+
+
+def test_leader_command_interpolates_over_the_stride():
+    """LeaderCommand (hierarchy/partner.py) against its formula: (1 − w)·l̂(j) + w·l̂(j+1)."""
+    from efb_pin.hierarchy.partner import LeaderCommand
+    from efb_pin.state import USED_JOINTS
+
+    start, l1 = np.zeros((2, 18)), np.arange(36.0).reshape(2, 18)
+    cmd = LeaderCommand(start, 10, "interpolate")
+    cmd.update(0, l1)
+    assert_array_equal(cmd.at(0, False).theta[:, list(USED_JOINTS)], start[:, :6])
+    at4 = cmd.at(4, False)
+    assert_array_equal(at4.omega[:, list(USED_JOINTS)], 0.6 * start[:, 6:12] + 0.4 * l1[:, 6:12])
+    assert_array_equal(at4.theta[:, 2], 0.0)  # the locked joint J3
+    hold = LeaderCommand(start, 10, "hold")
+    hold.update(0, l1)
+    assert_array_equal(hold.at(0, False).tau[:, list(USED_JOINTS)], l1[:, 12:])
+    cmd.select(np.array([False, True]))
+    assert cmd.at(10, False).theta.shape == (1, 7)
+    with pytest.raises(InvalidInput, match="command="):
+        LeaderCommand(start, 10, "jump")
+
+
+def test_episode_halves_are_the_tick(upper):
+    """Episode.sense then act, called by hand, give the rows tick gives."""
+    from efb_pin.dynamics.model import load_crane_x7
+    from efb_pin.dynamics.whiteboard import Whiteboard
+    from efb_pin.episode import Recorder, follower_episode
+    from efb_pin.state import ArmState
+
+    robot = load_crane_x7()
+    q0 = np.array(upper.follower.theta[0])
+    steer = ArmState(q0 + 0.01, np.zeros(7), np.zeros(7))
+    recs = []
+    for halves in (False, True):
+        rec = Recorder(("follower",), "follower", partners=True)
+        ep = follower_episode(robot, Whiteboard.horizontal(), lambda k, s: (steer,),
+                              q0=q0, seed=3, angle_noise=2e-4, recorder=rec)
+        rec.reserve(50)
+        for _ in range(50):
+            if halves:
+                states = ep.sense()
+                assert_array_equal(states[0].theta, rec["follower/theta"][ep.k])
+                ep.act(states)
+            else:
+                ep.tick()
+        recs.append(rec)
+    for key in recs[0].arrays:
+        assert_array_equal(recs[0].rows(key), recs[1].rows(key), err_msg=key)
+
+
+def test_trial_setup_without_a_lower_layer(upper):
+    from efb_pin.hierarchy.trial import trial_setup
+
+    setup = trial_setup(None, upper, RunSettings(refresh=1))
+    assert setup.upper.channels == tuple(range(18)) and setup.stride == 10
+    assert (setup.timing.horizon, setup.timing.refresh) == (10, 1)
+    with pytest.raises(InvalidInput, match="no error feedback"):
+        setup.feedback()
+
+
+def test_without_metrics_the_end_has_the_run_only(upper):
+    env = CharacterWritingEnv(recording=prefix(upper, 40), metrics=False)
+    env.reset(seed=0)
+    info = {}
+    for _ in range(4):
+        *_, info = env.step(np.clip(np.zeros(18), env.action_space.low, env.action_space.high))
+    assert "run" in info and "iou_2mm" not in info and "is_success" not in info
+    with pytest.raises(InvalidInput, match="ended"):
+        env.step(np.zeros(18))

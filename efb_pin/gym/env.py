@@ -303,6 +303,9 @@ class CharacterWritingEnv(gymnasium.Env):
         robot, board, gains, substeps: the rig (default: the recording's).
         pen: observe the pen.  render_mode: None or ``"rgb_array"`` (the board's ink).
         success_iou: the IoU at 2 mm of ``is_success`` (default :data:`SUCCESS_IOU`).
+        metrics: score the episode at its end (``False`` leaves the metrics and
+            ``is_success`` out of ``info``: the rasters of the IoU cost about 70 ms a
+            trial, as much as some 50 steps).
 
     Attributes:
         config: the options of the coming episodes.  trials: the episode's
@@ -316,13 +319,14 @@ class CharacterWritingEnv(gymnasium.Env):
                  settings: RunSettings | None = None, robot: RobotModel | None = None,
                  board=None, gains=None, substeps: int | None = None, pen: bool = True,
                  render_mode: str | None = None, success_iou: float = SUCCESS_IOU,
-                 **world):
+                 metrics: bool = True, **world):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise InvalidInput(f"render_mode={render_mode!r} is not valid; choose None or one of "
                                f"{self.metadata['render_modes']}")
         self.render_mode = render_mode
         self.pen = bool(pen)
         self.success_iou = float(success_iou)
+        self.metrics = bool(metrics)
         self.config = {"character": character, "recording": recording,
                         "collection_seed": collection_seed, "index": index,
                         "settings": world_settings(settings, **world), "robot": robot,
@@ -397,7 +401,9 @@ class CharacterWritingEnv(gymnasium.Env):
         self._clipped += int(np.any(clipped != a))
         reward, terminated, truncated = self.trials.step(clipped[None])
         info = {"clipped": self._clipped, "j": self.trials.j, "t": self.trials.episode.t}
-        if terminated[0] or truncated[0]:
+        if (terminated[0] or truncated[0]) and not self.metrics:
+            info["run"] = self.trials.run(0)
+        elif terminated[0] or truncated[0]:
             run, m = self.trials.metrics(0)
             info |= {k: m[k] for k in METRIC_KEYS}
             info["is_success"] = bool(m["diverged"] is None and m["iou_2mm"] is not None

@@ -43,7 +43,7 @@ class CharacterWritingVectorEnv(gymnasium.vector.VectorEnv):
     Args:
         num_envs: N.  aba: the batched plant's ABA (``"loop"``: the single env's bits).
         character, recording, collection_seed, index, settings, robot, board, gains,
-            substeps, pen, render_mode, success_iou, world fields: as for
+            substeps, pen, render_mode, success_iou, metrics, world fields: as for
             :class:`~efb_pin.gym.env.CharacterWritingEnv` (``render`` draws trial 0).
     """
 
@@ -53,14 +53,15 @@ class CharacterWritingVectorEnv(gymnasium.vector.VectorEnv):
                  recording=None, collection_seed: int = 0, index: int = UPPER_INDEX,
                  settings: RunSettings | None = None, robot=None, board=None, gains=None,
                  substeps: int | None = None, pen: bool = True, render_mode: str | None = None,
-                 success_iou: float = SUCCESS_IOU, aba: str = "loop", **world):
+                 success_iou: float = SUCCESS_IOU, metrics: bool = True, aba: str = "loop",
+                 **world):
         from .._checks import MAX_TRIALS, check_int
 
         self.num_envs = check_int(num_envs, "num_envs", 1, MAX_TRIALS)
         # the single env checks and holds the configuration (it builds no plant until reset)
         self._env = CharacterWritingEnv(character, recording, collection_seed, index,
                                         world_settings(settings, **world), robot, board, gains,
-                                        substeps, pen, render_mode, success_iou)
+                                        substeps, pen, render_mode, success_iou, metrics)
         self.render_mode = render_mode
         self.aba = aba
         self.single_action_space = action_space(robot or load_crane_x7())
@@ -114,7 +115,7 @@ class CharacterWritingVectorEnv(gymnasium.vector.VectorEnv):
         reward, terminated, truncated = self.trials.step(clipped)
         info = {"clipped": self._clipped.copy(), "_clipped": np.ones(self.num_envs, bool)}
         ended = np.flatnonzero(terminated | truncated)
-        if len(ended):
+        if len(ended) and self._env.metrics:
             mask = np.zeros(self.num_envs, dtype=bool)
             mask[ended] = True
             values = {key: np.full(self.num_envs, None, dtype=object) for key in METRIC_KEYS}
