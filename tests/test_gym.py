@@ -297,3 +297,40 @@ def test_without_metrics_the_end_has_the_run_only(upper):
     assert "run" in info and "iou_2mm" not in info and "is_success" not in info
     with pytest.raises(InvalidInput, match="ended"):
         env.step(np.zeros(18))
+
+
+# ----------------------------------------------------------------------------- the documents
+
+ROOT = __import__("pathlib").Path(__file__).resolve().parents[1]
+
+
+def test_docs_speed_table_is_the_committed_benchmark_line():
+    """docs/gymnasium.md's table quotes benchmarks/bench_gym.py's committed JSON line."""
+    import json
+    import re
+
+    doc = json.loads((ROOT / "docs/results/speed/bench_gym_xeon.json").read_text())
+    assert doc["bench"] == "gym" and [r["n"] for r in doc["rows"]] == [1, 16, 64]
+    want = [f"| {r['n']} | {r['vector_steps_per_s']:,.0f} | {r['sync_steps_per_s']:,.0f} | "
+            f"{r['speedup']:.2f}× |" for r in doc["rows"]]
+    text = (ROOT / "docs/gymnasium.md").read_text()
+    block = re.search(r"<!-- bench_gym -->\n(.*?)<!-- /bench_gym -->", text, re.S).group(1)
+    assert block.strip().splitlines()[2:] == want
+    assert doc["cpu"] in text
+
+
+def _gym_snippet() -> str:
+    import re
+
+    text = (ROOT / "README.md").read_text()
+    section = text.split("## Use it from Gymnasium", 1)[1].split("\n## ", 1)[0]
+    assert len(section.strip().splitlines()) <= 25
+    return re.search(r"```python\n(.*?)```", section, re.S).group(1)
+
+
+@pytest.mark.integration
+def test_the_readme_gymnasium_example_runs(capsys):
+    """The README's "Use it from Gymnasium" example as written: it writes a legible 'A'."""
+    exec(compile(_gym_snippet(), "README.md", "exec"), {"__name__": "readme_gym"})
+    iou, mse, success = capsys.readouterr().out.split()
+    assert 0.0 < float(iou) <= 1.0 and 0.0 < float(mse) < 1e-3 and success in ("True", "False")
