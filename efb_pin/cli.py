@@ -1,4 +1,4 @@
-"""The ``efb-pin`` command line: collect, train, run, demo, study.
+"""The ``efb-pin`` command line: collect, train, run, export, demo, study.
 
 Parsing only: each command checks its arguments and its output path before any work and
 hands them to the library function that does the work (the demo's own steps are in
@@ -73,7 +73,6 @@ def _cmd_train(a) -> int:
 def _cmd_run(a) -> int:
     from .recording import load_demonstrations
     from .evaluation.trials import check_evaluation_dir, diverged_text, evaluate, save_evaluation
-    from .learning.checkpoint import load_lower_layer
     from .operator.characters import check_char
     from .run_settings import FeedbackLaw, RunSettings, get_timing
     from .study import upper_recording
@@ -100,8 +99,7 @@ def _cmd_run(a) -> int:
     settings = RunSettings(feedback=not a.no_feedback, reading=a.feedback_mode, law=law, **timing)
     check_evaluation_dir(a.out, a.overwrite)
     a._hint = lambda a: f"nothing was written to {a.out}"
-    lower = load_lower_layer(a.checkpoint, expect_upper=a.upper,
-                             allow_unfinished=a.allow_unfinished)
+    lower = _load_for_run(a, settings)
     if a.upper_data:
         ups = [d for d in load_demonstrations(a.upper_data) if d.character == a.char]
         if not ups:
@@ -110,6 +108,8 @@ def _cmd_run(a) -> int:
     else:
         recording = upper_recording(a.char, a.seed)
     info = {"character": a.char, "checkpoint": str(a.checkpoint), "model": lower.kind, "upper_content": lower.upper}
+    if a.backend != "torch":  # (the torch runs' stored info stays as it always was)
+        info["backend"] = a.backend
     try:
         ev = evaluate(lower, recording, settings, trials, seed=a.seed + TRIAL_SEED, progress=True)
     except KeyboardInterrupt as stop:  # keep the trials that finished (issue 23)
@@ -155,6 +155,66 @@ def _cmd_study(a) -> int:
           f"report: {Path(a.out) / 'report.html'}")
     if res["missing"]:
         print(f"{len(res['missing'])} evaluations are missing (their trainings are not in the store)")
+    return 0
+
+
+def _load_for_run(a, settings):
+    """The lower layer of ``efb-pin run``: the checkpoint under torch, or under onnxruntime
+    (``--backend onnxruntime``: an exported ``.onnx`` file as it is, a checkpoint exported in
+    memory with these run settings first)."""
+    from .errors import CheckpointError
+    from .learning.checkpoint import load_lower_layer
+
+    is_onnx = str(a.checkpoint).endswith(".onnx")
+    if is_onnx and a.backend != "onnxruntime":
+        raise EfbPinError(f"--checkpoint {a.checkpoint} is an ONNX file: run it with "
+                          "--backend onnxruntime")
+    if a.backend == "torch":
+        return load_lower_layer(a.checkpoint, expect_upper=a.upper,
+                                allow_unfinished=a.allow_unfinished)
+    from .learning.onnx import OnnxLowerLayer, onnx_bytes
+
+    if is_onnx:
+        lower = OnnxLowerLayer(a.checkpoint)
+    else:
+        torch_lower = load_lower_layer(a.checkpoint, expect_upper=a.upper,
+                                       allow_unfinished=a.allow_unfinished)
+        lower = OnnxLowerLayer(onnx_bytes(torch_lower, settings))
+    if a.upper is not None and lower.upper != a.upper:
+        raise CheckpointError(f"{a.checkpoint} holds upper={lower.upper!r} but --upper {a.upper}")
+    return lower
+
+
+def _cmd_export(a) -> int:
+    from .interchange import EXPORT_FORMATS, export_dataset, write_gains_yaml
+
+    sources = [n for n in ("checkpoint", "data", "gains") if getattr(a, n) is not None]
+    if len(sources) != 1:
+        raise EfbPinError("export needs exactly one of --checkpoint RUN (onnx), --data FILE.h5 "
+                          f"(lerobot, robomimic), --gains NAME (yaml); got {sources or 'none'}")
+    (source,) = sources
+    fits = {"checkpoint": ("onnx",), "data": ("lerobot", "robomimic"), "gains": ("yaml",)}
+    if a.format not in fits[source]:
+        raise EfbPinError(f"--{source} exports as {' or '.join(fits[source])}, not "
+                          f"--format {a.format} (formats: {', '.join(EXPORT_FORMATS)})")
+    if source == "checkpoint":
+        from .learning.onnx import export_onnx
+        from .run_settings import FeedbackLaw, RunSettings, get_timing
+
+        timing = {}
+        if a.timing:
+            t = get_timing(a.timing)
+            timing = {"horizon": t.horizon, "refresh": t.refresh}
+        law = FeedbackLaw(a.feedback_law, kp=a.feedback_gain, ki=a.ki, kd=a.kd)
+        settings = RunSettings(feedback=not a.no_feedback, reading=a.feedback_mode, law=law,
+                               **timing)
+        out = export_onnx(a.checkpoint, a.out, settings, overwrite=a.overwrite,
+                          allow_unfinished=a.allow_unfinished)
+    elif source == "data":
+        out = export_dataset(a.data, a.out, a.format, overwrite=a.overwrite)
+    else:
+        out = write_gains_yaml(a.gains, a.out, overwrite=a.overwrite)
+    print(f"wrote {out}")
     return 0
 
 
@@ -216,9 +276,32 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--seed", type=int, default=0)
     r.add_argument("--allow-unfinished", action="store_true",
                    help="use a checkpoint of an interrupted training (refused otherwise)")
+    r.add_argument("--backend", default="torch", choices=["torch", "onnxruntime"],
+                   help="run the network with torch (default) or onnxruntime on one thread "
+                   "(a checkpoint is exported in memory; an exported .onnx file runs as it is)")
     r.add_argument("--out", required=True, help="output folder (written whole)")
     r.add_argument("--overwrite", action="store_true")
     r.set_defaults(func=_cmd_run)
+
+    e = sub.add_parser("export", help="a lower layer as ONNX, demonstrations as LeRobot or "
+                       "robomimic datasets, a gain preset as YAML")
+    e.add_argument("--checkpoint", default=None, help="a run folder or .safetensors (--format onnx)")
+    e.add_argument("--data", default=None, help="a demonstrations HDF5 (--format lerobot | robomimic)")
+    e.add_argument("--gains", default=None, help="a gain preset, e.g. crane_x7_rig (--format yaml)")
+    e.add_argument("--format", required=True, choices=["onnx", "lerobot", "robomimic", "yaml"])
+    e.add_argument("--out", required=True, help="the .onnx / .yaml file, or the dataset folder")
+    e.add_argument("--overwrite", action="store_true")
+    e.add_argument("--allow-unfinished", action="store_true",
+                   help="export a checkpoint of an interrupted training")
+    e.add_argument("--no-feedback", action="store_true",
+                   help="(onnx) the run settings recorded for the controller: no feedback")
+    e.add_argument("--feedback-mode", default=run.reading, choices=list(READINGS))
+    e.add_argument("--feedback-gain", type=float, default=law.kp)
+    e.add_argument("--feedback-law", default=law.law, choices=list(LAWS))
+    e.add_argument("--ki", type=float, default=law.ki)
+    e.add_argument("--kd", type=float, default=law.kd)
+    e.add_argument("--timing", default=None, choices=list(TIMINGS))
+    e.set_defaults(func=_cmd_export)
 
     d = sub.add_parser("demo", help="the whole study for one character")
     add_demo_arguments(d)

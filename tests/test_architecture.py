@@ -39,8 +39,9 @@ LAYERS: tuple[tuple[tuple[str, ...], ...], ...] = (
     (("efb_pin.control",),),
     # 5: the person at the leader, one episode of control, the demonstration files
     (("efb_pin.operator",), ("efb_pin.episode",), ("efb_pin.recording",)),
-    # 6: collecting demonstrations (operator + episode + recording)
-    (("efb_pin.collect",),),
+    # 6: collecting demonstrations (operator + episode + recording); the recordings and the
+    # rig's gains in other tools' formats (LeRobot, robomimic, YAML)
+    (("efb_pin.collect",), ("efb_pin.interchange",)),
     # 7: learning the lower layer (torch) and running the hierarchy (duck-typed lower layer)
     (("efb_pin.learning",), ("efb_pin.hierarchy",)),
     # 8: the paper's evaluation (runs the hierarchy with learned lower layers)
