@@ -57,7 +57,7 @@ from ..recording import Demonstration
 from ..run_settings import RunSettings, UpperTiming
 from ..state import OMEGA, STATE_DIM, TAU, THETA, USED_JOINTS
 from .partner import LowerLayerPartner
-from .trial import trial_setup
+from .trial import check_lower, trial_setup
 
 __all__ = ["RUNTIME_VERSION", "AutonomousRun", "recorded_run", "run_autonomous", "run_batch"]
 
@@ -171,6 +171,7 @@ def run_batch(
 def _run(lower, recording, settings, seeds, robot, board, gains, substeps, exact, aba):
     """The run itself; see :func:`run_batch`. The recording, settings and seeds are checked
     by :func:`~efb_pin.hierarchy.trial.trial_setup` and ``TrialSetup.start``."""
+    check_lower(lower)  # trial_setup takes None too (the world alone): a run needs a lower layer
     seeds = list(seeds)
     if not seeds:
         raise InvalidInput("seeds must hold at least one seed")
