@@ -334,3 +334,17 @@ def test_the_readme_gymnasium_example_runs(capsys):
     exec(compile(_gym_snippet(), "README.md", "exec"), {"__name__": "readme_gym"})
     iou, mse, success = capsys.readouterr().out.split()
     assert 0.0 < float(iou) <= 1.0 and 0.0 < float(mse) < 1e-3 and success in ("True", "False")
+
+
+def test_an_episode_in_meshcat_as_the_docs_show_it(upper, tmp_path):
+    """docs/gymnasium.md's meshcat route: the viewer shows the episode's run (offline page)."""
+    from efb_pin.viz import show
+
+    env = CharacterWritingEnv(recording=prefix(upper, 200), metrics=False)
+    run_env(env, leader_replay(upper), 0)
+    run, setup = env.trials.run(0), env.trials.setup  # what info["run"] holds at the end
+    show(setup.robot, run.theta, setup.board, run.pen_xy, run.ink,
+         html_path=tmp_path / "episode.html", open_server=False)
+    assert (tmp_path / "episode.html").stat().st_size > 1000
+    spec_id = "efb_pin.gym:efb_pin/CharacterWriting-v0"  # the module:id spelling loads it too
+    assert gym.make(spec_id, recording=prefix(upper, 50)).unwrapped.spec.id.endswith("-v0")

@@ -97,7 +97,8 @@ class CharacterWritingVectorEnv(gymnasium.vector.VectorEnv):
                                     c["board"], c["gains"], c["substeps"], self._env.pen,
                                     self.aba)
         self._clipped[:] = 0
-        return self.trials.observation(), {"seed": np.array(seeds)}
+        return self.trials.observation(), {"seed": np.array(seeds),
+                                           "_seed": np.ones(self.num_envs, dtype=bool)}
 
     def step(self, actions):
         if self.trials is None:
