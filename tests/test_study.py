@@ -295,3 +295,28 @@ def test_progress_survives_tasks_that_take_longer_than_estimated(capsys, tmp_pat
         prog.finished(t)
     assert prog.bar.n > prog.bar.total or prog.bar.total is None
     prog.close()
+
+
+def test_the_dry_runs_rates_are_the_median_of_recent_runs(tmp_path, monkeypatch):
+    """rates.json keeps the last RECENT_RUNS runs' rates per task kind and the estimate is
+    their median: one run measured under load (3x slower) does not move it; an older flat
+    rates.json is read as one run."""
+    import json as _json
+
+    from efb_pin.study import runner
+
+    monkeypatch.setenv("EFB_PIN_CACHE", str(tmp_path))
+    (tmp_path / "rates.json").write_text(_json.dumps({"train_mlp_per_epoch": 0.2}))
+    assert runner._rates()["train_mlp_per_epoch"] == 0.2
+    for v in (0.21, 0.19, 0.6):  # the last one under load
+        runner._update_rates({"train_mlp_per_epoch": [v, v]})
+    rates = runner._rates()
+    assert rates["train_mlp_per_epoch"] == pytest.approx(0.205)  # median of 0.2 .21 .19 .6
+    assert rates["eval_per_trial"] == runner.DEFAULT_RATES["eval_per_trial"]
+    for v in (0.3,) * runner.RECENT_RUNS:
+        runner._update_rates({"train_mlp_per_epoch": [v]})
+    doc = _json.loads((tmp_path / "rates.json").read_text())
+    assert doc["recent"]["train_mlp_per_epoch"] == [0.3] * runner.RECENT_RUNS
+    assert doc["train_mlp_per_epoch"] == pytest.approx(0.3)
+    (tmp_path / "rates.json").write_text("not json")
+    assert runner._rates() == runner.DEFAULT_RATES

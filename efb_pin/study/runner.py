@@ -102,16 +102,42 @@ def expand(spec: StudySpec) -> Plan:
     return plan
 
 
+RECENT_RUNS = 5
+"""How many runs' measured rates ``rates.json`` keeps per task kind; the estimate uses their
+median, so one run measured under load (a rate 2-3x the usual) does not move it."""
+
+
 def _rates() -> dict:
+    """Seconds per unit of each task kind: the median of the last :data:`RECENT_RUNS`
+    runs' measurements in the store's ``rates.json`` (``{"recent": {kind: [...]}}``; a file
+    of the older flat form counts as one run), else :data:`DEFAULT_RATES`."""
+    import statistics
+
+    rates = dict(DEFAULT_RATES)
+    for k, vals in _recent_rates().items():
+        if vals:
+            rates[k] = float(statistics.median(vals))
+    return rates
+
+
+def _recent_rates() -> dict[str, list[float]]:
     from .store import cache_dir
 
-    p = cache_dir() / "rates.json"
-    rates = dict(DEFAULT_RATES)
     try:
-        rates.update({k: float(v) for k, v in json.loads(p.read_text()).items() if k in rates})
-    except (OSError, ValueError, AttributeError, TypeError):
-        pass
-    return rates
+        doc = json.loads((cache_dir() / "rates.json").read_text())
+    except (OSError, ValueError):
+        return {}
+    if not isinstance(doc, dict):
+        return {}
+    recent = doc.get("recent", {k: [v] for k, v in doc.items() if k != "recent"})
+    out = {}
+    for k in DEFAULT_RATES:
+        vals = recent.get(k, []) if isinstance(recent, dict) else []
+        if isinstance(vals, list):
+            good = [float(v) for v in vals if isinstance(v, (int, float))
+                    and not isinstance(v, bool) and 0 < v < 1e6]
+            out[k] = good[-RECENT_RUNS:]
+    return out
 
 
 def estimate(task, rates: dict) -> float:
@@ -255,16 +281,25 @@ def run(
 
 
 def _update_rates(measured: dict) -> None:
+    """Add this run's mean rate of each task kind to the store's ``rates.json``, keeping
+    the last :data:`RECENT_RUNS` per kind (see :func:`_rates`)."""
     from .._io import write_text_atomic
     from .store import cache_dir
 
     if not measured:
         return
-    rates = _rates()
+    recent = _recent_rates()
     for k, vals in measured.items():
         if vals and k in DEFAULT_RATES:
-            rates[k] = sum(vals) / len(vals)
-    write_text_atomic(cache_dir() / "rates.json", json.dumps(rates, indent=1) + "\n", overwrite=True)
+            recent[k] = [*recent.get(k, []), sum(vals) / len(vals)][-RECENT_RUNS:]
+    doc = {**_median_of(recent), "recent": recent}
+    write_text_atomic(cache_dir() / "rates.json", json.dumps(doc, indent=1) + "\n", overwrite=True)
+
+
+def _median_of(recent: dict) -> dict:
+    import statistics
+
+    return {k: float(statistics.median(v)) for k, v in recent.items() if v}
 
 
 def matmul_rate(threads: int, seconds: float = 0.3) -> float:
