@@ -23,7 +23,8 @@ from efb_pin.gym.env import METRIC_KEYS, UPPER_INDEX, CharacterWritingEnv
 from efb_pin.gym.policies import ErrorFeedbackPolicy, LowerLayerPolicy
 from efb_pin.hierarchy.runtime import run_autonomous
 from efb_pin.learning import Recipe, load_lower_layer, train_lower_layer
-from efb_pin.recording import ArmRecord, Demonstration
+from efb_pin.recording import (ArmRecord, Demonstration, load_demonstrations,
+                               save_demonstrations)
 from efb_pin.run_settings import FeedbackLaw, RunSettings
 from efb_pin.state import arm_state
 
@@ -39,18 +40,29 @@ def prefix(demo: Demonstration, T: int) -> Demonstration:
                                pen_xy=demo.pen_xy[:T], ink=demo.ink[:T])
 
 
-@pytest.fixture(scope="module")
-def upper() -> Demonstration:
-    return prefix(record_demonstration("A", 0, 0), SHORT + 5)  # not a multiple of 10
+def _build(folder) -> None:
+    """The recording (its first SHORT + 5 samples: not a multiple of 10) and an MLP trained
+    two epochs on it (a real training, not random weights), once per test run."""
+    demo = prefix(record_demonstration("A", 0, 0), SHORT + 5)
+    save_demonstrations(folder / "upper.h5", [demo])
+    train_lower_layer([demo], [demo], "mlp", "theta,dtheta,tau", recipe=Recipe(epochs=2),
+                      out_dir=folder / "run", progress=False)
 
 
 @pytest.fixture(scope="module")
-def mlp(upper, tmp_path_factory):
-    """An MLP trained two epochs on the demonstration (a real training, not random weights)."""
-    out = tmp_path_factory.mktemp("gym") / "run"
-    train_lower_layer([upper], [upper], "mlp", "theta,dtheta,tau", recipe=Recipe(epochs=2),
-                      out_dir=out, progress=False)
-    return load_lower_layer(out)
+def built(run_once):
+    return run_once("gym_upper_and_mlp", _build)
+
+
+@pytest.fixture(scope="module")
+def upper(built) -> Demonstration:
+    (demo,) = load_demonstrations(built / "upper.h5")
+    return demo
+
+
+@pytest.fixture(scope="module")
+def mlp(built):
+    return load_lower_layer(built / "run")
 
 
 def leader_replay(rec: Demonstration):
