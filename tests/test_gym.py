@@ -360,3 +360,48 @@ def test_an_episode_in_meshcat_as_the_docs_show_it(upper, tmp_path):
     assert (tmp_path / "episode.html").stat().st_size > 1000
     spec_id = "efb_pin.gym:efb_pin/CharacterWriting-v0"  # the module:id spelling loads it too
     assert gym.make(spec_id, recording=prefix(upper, 50)).unwrapped.spec.id.endswith("-v0")
+
+
+def test_a_diverging_row_of_the_vector_env_stops_alone(upper):
+    """Row 1 is steered to the action bounds' top until it diverges: it is terminated once,
+    then stands still (reward 0, neither flag); rows 0 and 2 run on, each its single env's
+    episode to the bit, and the one that diverged is its single env's diverged episode."""
+    rec = prefix(upper, 900)
+    venv = gym.make_vec("efb_pin/CharacterWriting-v0", num_envs=3, recording=rec, metrics=False)
+    box = venv.unwrapped.single_action_space
+    act = leader_replay(rec)
+    obs, _ = venv.reset(seed=[0, 1, 2])
+    terms, rewards, j = [], [], 0
+    while True:
+        a = np.repeat(act(None, j)[None], 3, axis=0)
+        a[1] = box.high
+        obs, r, term, trunc, _ = venv.step(a)
+        terms.append(term)
+        rewards.append(r)
+        j += 1
+        if trunc[0]:
+            break
+    terms = np.array(terms)
+    assert terms[:, 1].sum() == 1 and not terms[:, [0, 2]].any()
+    stop = int(np.flatnonzero(terms[:, 1])[0])
+    assert np.all(np.array(rewards)[stop + 1:, 1] == 0.0)
+    env = CharacterWritingEnv(recording=rec, metrics=False)
+    for b in (0, 2):
+        single, _, _ = run_env(env, act, b)
+        assert_same_run(venv.unwrapped.trials.run(b), single["run"])
+    diverging, _, steps = run_env(env, lambda obs, j: box.high, 1)
+    assert steps == stop + 1 and diverging["run"].diverged is not None
+    assert_same_run(venv.unwrapped.trials.run(1), diverging["run"])
+
+
+@pytest.mark.parametrize("options", [{"torque_scale": 0.8, "init_noise": 0.01},
+                                     {"horizon": 5, "refresh": 1, "angle_noise": 0.0}])
+def test_reset_options_are_the_runs_settings(mlp, upper, options):
+    """World settings given as reset options: the run of run_autonomous with those settings."""
+    torch.set_num_threads(1)
+    settings = RunSettings(**options)
+    ref = run_autonomous(mlp, prefix(upper, 400), settings, seed=2)
+    env = CharacterWritingEnv(recording=prefix(upper, 400))
+    info, _, _ = run_env(env, LowerLayerPolicy(mlp, settings), 2, options=options)
+    assert_same_run(info["run"], ref)
+    assert env.settings.torque_scale == settings.torque_scale
