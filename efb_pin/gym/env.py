@@ -77,8 +77,8 @@ __all__ = ["METRIC_KEYS", "SUCCESS_IOU", "UPPER_INDEX", "WORLD_FIELDS", "Charact
 
 SUCCESS_IOU = 0.4
 """``info["is_success"]``: IoU against the upper layer's drawing at a 2 mm pen of at least
-this, and no divergence. A legible character: the paper's MLP on 'A' scores 0.48 ± 0.07
-with the error feedback and 0.37 ± 0.07 without (README's main table)."""
+this, and no divergence: a legible character, between what the paper's MLP writes on 'A'
+on average without the error feedback and with it (README's main table)."""
 
 UPPER_INDEX = 100
 """The demonstration index of a character's default upper-layer recording: the study's
