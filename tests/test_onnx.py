@@ -141,6 +141,8 @@ def check_file(run, kind: str, tmp_path):
     settings = RunSettings(reading="two_pass")
     export_onnx(run, out, settings)
     assert sorted(p.name for p in tmp_path.iterdir()) == [f"{kind}.onnx"]  # no .onnx.data
+    again = export_onnx(run, tmp_path / "again" / f"{kind}.onnx", settings)
+    assert again.read_bytes() == out.read_bytes()  # one lower layer, one file, byte for byte
     lower = load_lower_layer(run)
     rng = np.random.default_rng(1)
     x = lower.normalizer.f_mean + rng.normal(size=(3, 18)) * lower.normalizer.f_std

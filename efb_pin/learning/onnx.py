@@ -277,6 +277,36 @@ def _onnx_bytes(lower) -> bytes:
         return out.read_bytes()
 
 
+def _canonical_names(model) -> None:
+    """Name the graph's intermediate values and nodes by their order (``v0``, ``n0_Gemm``...)
+    and drop the exporter's debug metadata (Python stack and module paths) and its list of
+    intermediate shapes, so that one lower layer gives the same bytes at every export: the
+    exporter numbers its values with a counter that runs on across exports in one process."""
+    g = model.graph
+    keep = {v.name for v in g.input} | {v.name for v in g.output}
+    if any(a.type in (a.GRAPH, a.GRAPHS) for n in g.node for a in n.attribute):
+        return  # a graph with sub-graphs keeps its names (none of ours has one)
+    names: dict[str, str] = {}
+    for i, t in enumerate(g.initializer):
+        if t.name not in keep:
+            names[t.name] = f"w{i}_{t.name}" if "." in t.name else f"w{i}"
+    for n in g.node:
+        for out in n.output:
+            if out and out not in keep and out not in names:
+                names[out] = f"v{len(names)}"
+    for i, n in enumerate(g.node):
+        n.name = f"n{i}_{n.op_type}"
+        del n.metadata_props[:]
+        n.input[:] = [names.get(x, x) for x in n.input]
+        n.output[:] = [names.get(x, x) for x in n.output]
+    for t in g.initializer:
+        t.name = names.get(t.name, t.name)
+    # the intermediate shapes are optional (onnxruntime infers them) and come in no fixed
+    # order; the graph's own metadata is the exporter's debug notes too
+    del g.value_info[:]
+    del g.metadata_props[:]
+
+
 def export_onnx(lower_or_path, out: str | os.PathLike, settings: RunSettings | None = None,
                 overwrite: bool = False, allow_unfinished: bool = False) -> Path:
     """Write a lower layer as one self-contained ONNX file (see the module docstring).
@@ -314,6 +344,7 @@ def onnx_bytes(lower, settings: RunSettings | None = None) -> bytes:
     need("onnxscript")  # the dynamo exporter's back end
     meta = controller_metadata(lower, settings)
     model = onnx.load_from_string(_onnx_bytes(lower))
+    _canonical_names(model)
     opsets = {o.domain: o.version for o in model.opset_import}
     if opsets.get("", opsets.get("ai.onnx")) != ONNX_OPSET:
         raise CheckpointError(f"the exporter gave opset {opsets}, not {ONNX_OPSET}")
