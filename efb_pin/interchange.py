@@ -145,6 +145,17 @@ def _frames(demos: list[Demonstration]) -> dict[str, np.ndarray]:
     return out
 
 
+def _episode_stats(pa, cols: dict, feats: dict, starts: np.ndarray) -> dict:
+    """Columns ``stats/<feature>/<statistic>``: one list per episode (see :func:`_stats`)."""
+    per = [{k: _stats(cols[k][a:b]) for k in feats} for a, b in zip(starts[:-1], starts[1:])]
+    out = {}
+    for k in feats:
+        for stat in per[0][k]:
+            kind = pa.int64() if stat == "count" else pa.float64()
+            out[f"stats/{k}/{stat}"] = pa.array([p[k][stat] for p in per], type=pa.list_(kind))
+    return out
+
+
 def _features() -> dict:
     names = _channel_names()
     return {
@@ -205,6 +216,8 @@ def write_lerobot(data, out: str | os.PathLike, overwrite: bool = False) -> Path
             "meta/episodes/chunk_index": pa.array(np.zeros(len(demos), dtype=np.int64)),
             "meta/episodes/file_index": pa.array(np.zeros(len(demos), dtype=np.int64)),
             "efb_pin/seed": pa.array(np.asarray([d.seed for d in demos], dtype=np.int64)),
+            # each episode's own statistics, as LeRobot v3.0 keeps them beside its location
+            **_episode_stats(pa, cols, feats, starts),
         })
         _write_parquet(pq, episodes, tmp / "meta" / "episodes" / "chunk-000" / "file-000.parquet")
         # pandas' metadata marks "task" as the index, the way LeRobot reads tasks.parquet

@@ -100,6 +100,9 @@ def test_lerobot_v3_layout_read_back_with_pyarrow(lerobot_dir, demos):
     eps = eps.to_pydict()
     assert eps["length"] == [len(d) for d in demos] and eps["tasks"] == [["A"]] * 3
     assert eps["dataset_to_index"][-1] == start
+    np.testing.assert_allclose(eps["stats/observation.state/mean"][1], state(demos[1].follower).mean(0),
+                               rtol=1e-12)
+    assert eps["stats/action/count"] == [[len(d)] for d in demos]
     stats = json.loads((lerobot_dir / "meta" / "stats.json").read_text())
     all_f = np.concatenate([state(d.follower) for d in demos])
     np.testing.assert_allclose(stats["observation.state"]["mean"], all_f.mean(0), rtol=1e-12)
