@@ -295,12 +295,14 @@ def build_parser() -> argparse.ArgumentParser:
                    help="export a checkpoint of an interrupted training")
     e.add_argument("--no-feedback", action="store_true",
                    help="(onnx) the run settings recorded for the controller: no feedback")
-    e.add_argument("--feedback-mode", default=run.reading, choices=list(READINGS))
-    e.add_argument("--feedback-gain", type=float, default=law.kp)
-    e.add_argument("--feedback-law", default=law.law, choices=list(LAWS))
-    e.add_argument("--ki", type=float, default=law.ki)
-    e.add_argument("--kd", type=float, default=law.kd)
-    e.add_argument("--timing", default=None, choices=list(TIMINGS))
+    e.add_argument("--feedback-mode", default=run.reading, choices=list(READINGS),
+                   help=f"(onnx) the feedback's reading recorded (default {run.reading})")
+    e.add_argument("--feedback-gain", type=float, default=law.kp, help="(onnx) its gain g = kp")
+    e.add_argument("--feedback-law", default=law.law, choices=list(LAWS), help="(onnx) its law")
+    e.add_argument("--ki", type=float, default=law.ki, help="(onnx) integral gain [1/s]")
+    e.add_argument("--kd", type=float, default=law.kd, help="(onnx) derivative gain [s]")
+    e.add_argument("--timing", default=None, choices=list(TIMINGS),
+                   help="(onnx) the upper layer's timing recorded (default: the training's)")
     e.set_defaults(func=_cmd_export)
 
     d = sub.add_parser("demo", help="the whole study for one character")

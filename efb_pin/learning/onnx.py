@@ -23,8 +23,9 @@ the outputs cast back and de-normalised in float64: the only rounding that diffe
 Exporter: torch's dynamo exporter (``torch.onnx.export(..., dynamo=True)``) with
 ``external_data=False``. The dynamo exporter is torch 2.13's default and the one maintained;
 its default ``external_data=True`` would put the weights in a separate ``.onnx.data`` file
-even for the 150 kB MLP, so it is turned off (the LSTM's 3.5 MB are far below protobuf's 2 GB
-limit). The TorchScript exporter (``dynamo=False``) is deprecated.
+even for the 0.4 MB MLP, so it is turned off (the LSTM's 3.4 MB are far below protobuf's 2 GB
+limit). The TorchScript exporter (``dynamo=False``) is deprecated. The file's bytes depend on
+the lower layer only (:func:`_canonical_names`).
 
 :class:`OnnxLowerLayer` runs such a file with onnxruntime on one thread behind the run-time
 interface of :class:`~efb_pin.learning.lower_layer.LowerLayer` (``step``, ``step_batch``,
