@@ -327,3 +327,26 @@ def test_run_backend_onnxruntime_on_the_command_line(mlp_run, demo_a, tmp_path, 
     assert main(["run", "--checkpoint", str(out), "--char", "A", "--upper-data", str(upper),
                  "--out", str(tmp_path / "no")]) == 2
     assert "--backend onnxruntime" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_a_network_that_writes_is_a_statistical_twin_under_onnxruntime(tmp_path, monkeypatch):
+    """An MLP trained 150 epochs on seven 'A' demonstrations writes 'A'; six trials of it
+    under onnxruntime and six under torch (the same trial seeds) have mean IoU and angular
+    error within one trial-to-trial standard deviation of each other. Measured (8 trials):
+    IoU at 2 mm 0.343 ± 0.012 (torch) against 0.342 ± 0.015 (onnxruntime)."""
+    from efb_pin import study
+    from efb_pin.evaluation.trials import evaluate
+
+    monkeypatch.setenv("EFB_PIN_CACHE", str(tmp_path / "cache"))
+    torch.set_num_threads(1)
+    demos = study.demonstrations("A", 7, 0, progress=False)
+    lower, run_dir = study.lower_layer(demos, "mlp", epochs=150, progress=False)
+    ort_lower = OnnxLowerLayer(export_onnx(run_dir, tmp_path / "a.onnx"))
+    upper = study.upper_recording("A")
+    ev = {name: evaluate(layer, upper, RunSettings(), trials=6, seed=1000).summary
+          for name, layer in (("torch", lower), ("onnxruntime", ort_lower))}
+    assert ev["torch"]["iou_2mm"]["mean"] > 0.2  # it writes: the comparison means something
+    for key in ("iou_2mm", "iou_4mm", "angular_mse"):
+        t, o = ev["torch"][key], ev["onnxruntime"][key]
+        assert abs(o["mean"] - t["mean"]) <= max(t["std"], o["std"]), (key, t, o)
