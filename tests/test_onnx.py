@@ -185,6 +185,17 @@ def check_file(run, kind: str, tmp_path):
     for (f_o, l_o), (f_t, l_t) in zip(view["outs"], want):
         np.testing.assert_allclose(np.array(f_o), f_t, rtol=0, atol=1e-5 * lower.normalizer.f_std.max())
         np.testing.assert_allclose(np.array(l_o), l_t, rtol=0, atol=1e-5 * lower.normalizer.l_std.max())
+    # the run-time wrapper's other calls: a sequence from a fresh state, a batch in one call
+    ort_lower = OnnxLowerLayer(out)
+    tol = dict(rtol=0, atol=1e-5 * max(lower.normalizer.f_std.max(), lower.normalizer.l_std.max()))
+    for got, want in zip(ort_lower.predict(x, x), lower.predict(x, x)):
+        np.testing.assert_allclose(got, want, **tol)
+    states_o = states_t = None
+    for _ in range(2):
+        *got, states_o = ort_lower.step_batch(x, x, states_o, exact=False)
+        *want, states_t = lower.step_batch(x, x, states_t, exact=False)
+        for g, w in zip(got, want):
+            np.testing.assert_allclose(g, w, **tol)
     return out, lower
 
 
