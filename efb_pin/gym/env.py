@@ -73,7 +73,7 @@ from ..run_settings import RunSettings
 from ..state import STATE_DIM, THETA, USED_JOINTS, arm_state
 
 __all__ = ["METRIC_KEYS", "SUCCESS_IOU", "UPPER_INDEX", "WORLD_FIELDS", "CharacterWritingEnv",
-           "WritingTrials", "observation_space", "action_space"]
+           "WritingTrials", "action_space", "is_success", "observation_space"]
 
 SUCCESS_IOU = 0.4
 """``info["is_success"]``: IoU against the upper layer's drawing at a 2 mm pen of at least
@@ -95,6 +95,13 @@ METRIC_KEYS = ("iou_2mm", "iou_4mm", "distance_mm", "angular_mse", "diverged")
 
 _OPTIONS = ("character", "recording", "collection_seed", "index", "settings", "robot",
             "board", "gains", "substeps", *WORLD_FIELDS)
+
+
+def is_success(metrics: dict, iou: float = SUCCESS_IOU) -> bool:
+    """The episode's ``info["is_success"]``: a trial that did not diverge and whose IoU at
+    a 2 mm pen reaches ``iou`` (:data:`SUCCESS_IOU`); ``metrics`` as from ``trial_metrics``."""
+    return bool(metrics["diverged"] is None and metrics["iou_2mm"] is not None
+                and metrics["iou_2mm"] >= iou)
 
 
 @functools.lru_cache(maxsize=16)
@@ -406,8 +413,7 @@ class CharacterWritingEnv(gymnasium.Env):
         elif terminated[0] or truncated[0]:
             run, m = self.trials.metrics(0)
             info |= {k: m[k] for k in METRIC_KEYS}
-            info["is_success"] = bool(m["diverged"] is None and m["iou_2mm"] is not None
-                                      and m["iou_2mm"] >= self.success_iou)
+            info["is_success"] = is_success(m, self.success_iou)
             info["run"] = run
         return self._obs(), float(reward[0]), bool(terminated[0]), bool(truncated[0]), info
 

@@ -31,7 +31,7 @@ from ..errors import InvalidInput
 from ..run_settings import RunSettings
 from ..state import STATE_DIM
 from .env import (METRIC_KEYS, SUCCESS_IOU, UPPER_INDEX, CharacterWritingEnv, WritingTrials,
-                  action_space, observation_space, world_settings)
+                  action_space, is_success, observation_space, world_settings)
 
 __all__ = ["CharacterWritingVectorEnv"]
 
@@ -125,8 +125,7 @@ class CharacterWritingVectorEnv(gymnasium.vector.VectorEnv):
                 _, m = self.trials.metrics(b)
                 for key in METRIC_KEYS:
                     values[key][b] = m[key]
-                success[b] = (m["diverged"] is None and m["iou_2mm"] is not None
-                              and m["iou_2mm"] >= self._env.success_iou)
+                success[b] = is_success(m, self._env.success_iou)
             for key in METRIC_KEYS:
                 info[key], info[f"_{key}"] = values[key], mask
             info["is_success"], info["_is_success"] = success, mask
