@@ -152,3 +152,38 @@ def test_bad_arguments_are_refused():
         planned_demonstration("A", setup="paper")
     with pytest.raises(InvalidInput, match="seed"):
         planned_demonstration("A", seed=-1)
+
+
+@pytest.mark.integration
+@pytest.mark.parametrize("kind", ["mlp", "lstm"])
+def test_a_lower_layer_runs_on_the_planned_upper_layer(planned, recorded, kind):
+    """An (untrained) lower layer of content [θ, θ̇, τ], normalised on a recording, runs the
+    hierarchy on the planned upper layer unchanged: every network call gets the planned
+    follower state of its held target, recomputed here from the planned recording."""
+    import dataclasses
+
+    import torch
+
+    from efb_pin.hierarchy.runtime import run_autonomous
+    from efb_pin.learning import LowerLayer, fit_normalizer, make_model
+    from efb_pin.recording import ArmRecord
+    from efb_pin.run_settings import RunSettings
+
+    T = 1200  # 2.4 s: the settle, the first press and the start of the first stroke
+    assert planned.ink[:T].any()
+
+    def arm(a):
+        return ArmRecord(a.theta[:T], a.omega[:T], a.tau[:T], a.tau_ref[:T])
+
+    upper = dataclasses.replace(planned, leader=arm(planned.leader), follower=arm(planned.follower),
+                                board_force=planned.board_force[:T], pen_tip=planned.pen_tip[:T],
+                                pen_xy=planned.pen_xy[:T], ink=planned.ink[:T])
+    torch.manual_seed(0)
+    lower = LowerLayer(make_model(kind, 36), fit_normalizer([recorded]), "theta,dtheta,tau")
+    run = run_autonomous(lower, upper, RunSettings(feedback=False), seed=0)
+    assert run.diverged is None
+    F = arm_state(upper.follower)
+    last = (T - 1) // 10
+    want = np.array([F[10 * min(10 * (int(j) // 10) + 10, last)] for j in run.calls["j"]])
+    assert len(run.calls["j"]) == last + 1
+    np.testing.assert_allclose(run.calls["target"], want, rtol=1e-12, atol=1e-12)
