@@ -168,16 +168,7 @@ def record_demonstration(
         keys = ("theta", "omega", "tau", "tau_ref")
         return ArmRecord(*(rec.rows(f"{name}/{key}") for key in keys))
 
-    meta = {
-        "operator_style": setup.style.to_dict(),
-        "variation": var.to_dict(),
-        "gains": setup.gains.to_dict(),
-        "board": board.summary(),
-        "robot": robot.summary(),
-        "substeps": setup.substeps,
-        "intended_strokes": [s.tolist() for s in plan.strokes],
-        "writing": plan.writing.astype(int).tolist(),
-        "versions": software_versions(),
+    meta = demonstration_meta(setup, var, board, robot, plan) | {
         "sample_timing": "row k: controller state sensed at t = k dt and its command; "
         "board force averaged over the period ending at k dt; pen tip at k dt",
     }
@@ -194,6 +185,25 @@ def record_demonstration(
         ink=rec.rows("ink"),
         meta=meta | {"index": int(index)},
     )
+
+
+def demonstration_meta(setup: CollectionSetup, variation, board, robot, plan) -> dict:
+    """The metadata every demonstration of a character carries (what it was made with):
+    the operator's style, its variation, the gains, the board, the robot, the substeps, the
+    intended strokes and the pen-down flags of the writing plan, the software versions. A
+    recording (:func:`record_demonstration`) and a planned upper layer
+    (:func:`efb_pin.hierarchy.planned_upper.planned_demonstration`) add their own fields."""
+    return {
+        "operator_style": setup.style.to_dict(),
+        "variation": variation.to_dict(),
+        "gains": setup.gains.to_dict(),
+        "board": board.summary(),
+        "robot": robot.summary(),
+        "substeps": setup.substeps,
+        "intended_strokes": [s.tolist() for s in plan.strokes],
+        "writing": plan.writing.astype(int).tolist(),
+        "versions": software_versions(),
+    }
 
 
 PARTIAL_FORMAT = "efb_pin.collect_partial"
@@ -387,6 +397,7 @@ def partial_count(out: str | os.PathLike) -> int:
 __all__ = [
     "SUPPORTED_CHARACTERS",
     "CollectionSetup",
+    "demonstration_meta",
     "check_collection_seed",
     "collect_demonstrations",
     "max_collection_seed",

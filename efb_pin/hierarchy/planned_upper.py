@@ -52,8 +52,7 @@ import numpy as np
 import pinocchio as pin
 
 from .._checks import check_instance, check_int
-from .._version import software_versions
-from ..collect import CollectionSetup
+from ..collect import CollectionSetup, demonstration_meta
 from ..dynamics.kinematics import PEN_DOWN, pen_positions, solve_ik
 from ..dynamics.model import RobotModel, load_crane_x7
 from ..errors import UnreachableBoard
@@ -156,16 +155,7 @@ def planned_demonstration(
         tau_ref_leader[k] = rnea - tau[k]
 
     tip = pen_positions(robot, theta)
-    meta = {
-        "operator_style": setup.style.to_dict(),
-        "variation": var.to_dict(),
-        "gains": setup.gains.to_dict(),
-        "board": board.summary(),
-        "robot": robot.summary(),
-        "substeps": setup.substeps,
-        "intended_strokes": [s.tolist() for s in plan.strokes],
-        "writing": plan.writing.astype(int).tolist(),
-        "versions": software_versions(),
+    meta = demonstration_meta(setup, var, board, robot, plan) | {
         "sample_timing": "row k: the plan's sample at t = k dt (planned, not sensed)",
         "index": int(index),
         "source": "planned",
