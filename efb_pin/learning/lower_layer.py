@@ -31,10 +31,51 @@ from ..presets import Recipe
 from ..state import STATE_DIM
 from .dataset import UPPER_CONTENTS, Normalizer
 
-__all__ = ["LowerLayer"]
+__all__ = ["LowerLayer", "LowerLayerBase"]
 
 
-class LowerLayer:
+class LowerLayerBase:
+    """What every run-time lower layer shares, whatever runs its network (torch here,
+    onnxruntime in :class:`~efb_pin.learning.onnx.OnnxLowerLayer`): the upper-layer
+    content, the normaliser, the config and the recurrent state carried between calls.
+
+    A subclass sets ``upper``, ``upper_channels``, ``n_upper``, ``normalizer``, ``config``
+    and ``_state`` and gives ``kind``, ``step``, ``step_batch`` and ``predict``.
+    """
+
+    normalizer: Normalizer
+    config: dict
+    _state: Any = None
+
+    @property
+    def recipe(self) -> Recipe | None:
+        """The training :class:`~efb_pin.presets.Recipe` (its ``stride`` is the number
+        of 2 ms steps between network calls), or None if the config does not record it."""
+        r = self.config.get("recipe")
+        return Recipe.from_dict(r) if isinstance(r, dict) else None
+
+    def reset(self) -> None:
+        """Forget the recurrent state (start of a new run); a no-op for the MLP."""
+        self._state = None
+
+    def get_state(self) -> Any:
+        """The recurrent state carried between calls (None for the MLP or after reset)."""
+        return self._state
+
+    def set_state(self, state: Any) -> None:
+        """Restore a state from :meth:`get_state` (e.g. to undo a trial pass)."""
+        self._state = state
+
+    def normalize_f(self, f: np.ndarray, channels: Sequence[int] | None = None) -> np.ndarray:
+        """Follower values (..., 18) (or (..., len(channels))) [physical] to z-scores."""
+        return self.normalizer.normalize_f(f, channels)
+
+    def denormalize_f(self, z: np.ndarray, channels: Sequence[int] | None = None) -> np.ndarray:
+        """Inverse of :meth:`normalize_f`."""
+        return self.normalizer.denormalize_f(z, channels)
+
+
+class LowerLayer(LowerLayerBase):
     """A lower-layer network with its normalizer, stepped in physical units.
 
     Args:
@@ -70,33 +111,6 @@ class LowerLayer:
     def kind(self) -> str:
         """``"mlp"`` or ``"lstm"``."""
         return self.model.kind
-
-    @property
-    def recipe(self) -> Recipe | None:
-        """The training :class:`~efb_pin.presets.Recipe` (its ``stride`` is the number
-        of 2 ms steps between network calls), or None if the config does not record it."""
-        r = self.config.get("recipe")
-        return Recipe.from_dict(r) if isinstance(r, dict) else None
-
-    def reset(self) -> None:
-        """Forget the recurrent state (start of a new run); a no-op for the MLP."""
-        self._state = None
-
-    def get_state(self) -> Any:
-        """The recurrent state carried between calls (None for the MLP or after reset)."""
-        return self._state
-
-    def set_state(self, state: Any) -> None:
-        """Restore a state from :meth:`get_state` (e.g. to undo a trial pass)."""
-        self._state = state
-
-    def normalize_f(self, f: np.ndarray, channels: Sequence[int] | None = None) -> np.ndarray:
-        """Follower values (..., 18) (or (..., len(channels))) [physical] to z-scores."""
-        return self.normalizer.normalize_f(f, channels)
-
-    def denormalize_f(self, z: np.ndarray, channels: Sequence[int] | None = None) -> np.ndarray:
-        """Inverse of :meth:`normalize_f`."""
-        return self.normalizer.denormalize_f(z, channels)
 
     def _inputs(self, f: np.ndarray, f_upper: np.ndarray) -> torch.Tensor:
         z = np.concatenate(

@@ -54,6 +54,7 @@ from ..presets import Recipe
 from ..run_settings import RunSettings
 from ..state import STATE_DIM, STATE_NAMES, USED_JOINTS
 from .dataset import UPPER_CONTENTS, Normalizer
+from .lower_layer import LowerLayerBase
 
 __all__ = [
     "CONTROLLER_KEY",
@@ -366,7 +367,7 @@ def onnx_bytes(lower, settings: RunSettings | None = None) -> bytes:
     return model.SerializeToString()
 
 
-class OnnxLowerLayer:
+class OnnxLowerLayer(LowerLayerBase):
     """An exported lower layer run by onnxruntime (one thread), with the run-time interface
     of :class:`~efb_pin.learning.lower_layer.LowerLayer`; built from the ``.onnx`` file alone.
 
@@ -426,25 +427,6 @@ class OnnxLowerLayer:
     @property
     def kind(self) -> str:
         return self._kind
-
-    @property
-    def recipe(self) -> Recipe:
-        return Recipe.from_dict(self.config["recipe"])
-
-    def reset(self) -> None:
-        self._state = None
-
-    def get_state(self) -> Any:
-        return self._state
-
-    def set_state(self, state: Any) -> None:
-        self._state = state
-
-    def normalize_f(self, f, channels=None):
-        return self.normalizer.normalize_f(f, channels)
-
-    def denormalize_f(self, z, channels=None):
-        return self.normalizer.denormalize_f(z, channels)
 
     def _zeros(self, n: int) -> np.ndarray:
         return np.zeros((self._layers, n, self._hidden), dtype=np.float32)
