@@ -124,6 +124,20 @@ def start(args: list[str], cwd: Path) -> tuple[subprocess.Popen, threading.Event
     return proc, seen, lines
 
 
+def sigterm_within_2_s(proc: subprocess.Popen, lines: list, what: str) -> str:
+    """SIGTERM to the command alone (as `timeout` sends it); assert it exits 143 within 2 s
+    without a traceback; its stderr."""
+    t0 = time.perf_counter()
+    proc.send_signal(signal.SIGTERM)
+    code = proc.wait(60)
+    seconds = time.perf_counter() - t0
+    time.sleep(0.2)  # the reader's last lines
+    err = "".join(lines)
+    assert code == 143 and "Traceback" not in err, err
+    assert seconds <= 2.0, f"the {what} took {seconds:.1f} s to stop"
+    return err
+
+
 def leftovers(base: Path, name: str) -> list[str]:
     """Files and folders beside the destination that should not stay after a finished run."""
     dest = destination(name, base)
@@ -224,32 +238,11 @@ def test_sigterm_keeps_the_finished_trials_of_a_run_and_says_so(outputs, tmp_pat
     _inputs(tmp_path, ref)
     args = ["run", "--checkpoint", "ckpt", "--char", "1", "--trials", "1000", "--upper-data",
             "data.h5", "--out", "res"]
-    env = dict(os.environ, MPLBACKEND="Agg", PYTHONUNBUFFERED="1")
-    proc = subprocess.Popen([sys.executable, "-m", "efb_pin.cli", *args], cwd=tmp_path, env=env,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True)
-    lines: list[str] = []
-    started = threading.Event()
-
-    def read():
-        for line in iter(proc.stderr.readline, ""):
-            lines.append(line)
-            if " 0/1000 trial" in line:  # the trials have begun (a trial takes ~0.3 s)
-                started.set()
-        started.set()
-
-    threading.Thread(target=read, daemon=True).start()
+    proc, started, lines = start(args, tmp_path)  # "w/ feedback": the trials have begun
     assert started.wait(300), "".join(lines)
-    time.sleep(3.0)
+    time.sleep(3.0)  # a trial takes ~0.3 s
     assert proc.poll() is None, "".join(lines)
-    t0 = time.perf_counter()
-    proc.send_signal(signal.SIGTERM)
-    code = proc.wait(60)
-    seconds = time.perf_counter() - t0
-    time.sleep(0.2)  # the reader's last lines
-    err = "".join(lines)
-    assert code == 143 and "Traceback" not in err, err
-    assert seconds <= 2.0, f"the run took {seconds:.1f} s to stop"
+    err = sigterm_within_2_s(proc, lines, "run")
     doc = json.loads((tmp_path / "res" / "metrics.json").read_text())
     n = doc["info"]["trials_finished"]
     assert doc["info"]["stopped"] is True and doc["info"]["trials_requested"] == 1000
@@ -282,14 +275,7 @@ def test_sigterm_stops_a_long_training_within_2_s_and_keeps_its_partial_run(outp
     while not (partial / "best.json").exists() and time.time() < deadline:
         time.sleep(0.05)
     assert proc.poll() is None, "".join(lines)
-    t0 = time.perf_counter()
-    proc.send_signal(signal.SIGTERM)
-    code = proc.wait(60)
-    seconds = time.perf_counter() - t0
-    time.sleep(0.2)
-    err = "".join(lines)
-    assert code == 143 and "Traceback" not in err, err
-    assert seconds <= 2.0, f"the training took {seconds:.1f} s to stop"
+    err = sigterm_within_2_s(proc, lines, "training")
     assert "the unfinished training is in" in err and not (tmp_path / "run").exists()
     lower = load_lower_layer(partial, allow_unfinished=True)
     assert lower.kind == "mlp"

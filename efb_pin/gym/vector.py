@@ -131,9 +131,5 @@ class CharacterWritingVectorEnv(gymnasium.vector.VectorEnv):
             info["is_success"], info["_is_success"] = success, mask
         return self.trials.observation(), reward, terminated, truncated, info
 
-    def render(self):
-        if self.render_mode != "rgb_array":
-            return None
-        if self.trials is None:
-            raise InvalidInput("call reset() before render()")
-        return self.trials.image(0)
+    # the first trial's board, as the single env draws it (the same attributes)
+    render = CharacterWritingEnv.render
