@@ -455,6 +455,11 @@ def _run_local(plan: Plan, store: str, workers: int, progress: bool, train: bool
         for ev in plan.evals:
             evals_of[ev.train].append(ev)
         pending_trains = [t for t in plan.trains if not t.done()] if train else []
+        # longest first (the LSTMs before the MLPs): on few workers the study's wall time is
+        # the longest worker's queue, and starting the long trainings first shortens it
+        # (stable: ties keep the plan's order, so the schedule is the same run to run)
+        rates = _rates()
+        pending_trains.sort(key=lambda t: estimate(t, rates), reverse=True)
         ready = [ev for t in plan.trains if t.done() for ev in evals_of[t] if not ev.done()]
 
         def after(task):
