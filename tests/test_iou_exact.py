@@ -235,7 +235,7 @@ def test_bands_translation_and_rotation_do_not_matter(monkeypatch):
 
 
 def test_method_choice():
-    assert inspect.signature(iou_of_drawings).parameters["method"].default == "opencv"
+    assert inspect.signature(iou_of_drawings).parameters["method"].default == "geometry"
     assert IOU_METHODS == ("opencv", "exact", "geometry")
     h = [_line((0.0, 0.0), (L, 0.0))]
     with pytest.raises(InvalidInput, match=r"method='shapely'.*'opencv', 'exact', 'geometry'"):

@@ -6,9 +6,10 @@ trace into a drawing. Two drawings are compared on ONE shared :class:`Canvas`:
 
 * :func:`iou_of_drawings` inks both with a round pen of width ``pen_width`` and returns
   intersection over union of the inks (the paper's IoU, B^upper ∩ B^output / B^upper ∪
-  B^output): by default of their pixels on the canvas, with ``method="geometry"`` of
-  their exact areas (:mod:`.geometry`, within 2e-4 of exact geometry, where the default
-  raster's IoU is about +0.01 too high on real drawings at a 2 mm pen);
+  B^output): by default of their exact areas (``method="geometry"``, :mod:`.geometry`,
+  within 2e-4 of exact geometry), or of their pixels on a shared raster canvas (the
+  OpenCV raster, the default before issue 22, reads about +0.01 too high on real drawings
+  at a 2 mm pen);
 * :func:`ink_area` is the exact area of one drawing's ink;
 * :func:`save_comparison_png` writes the paper-style overlay image.
 
@@ -39,6 +40,7 @@ from ..errors import InvalidInput, check_choice
 from .geometry import ink_areas, segments
 
 __all__ = [
+    "DEFAULT_IOU_METHOD",
     "DEFAULT_PEN_WIDTH",
     "DEFAULT_PX_PER_M",
     "IOU_METHODS",
@@ -64,9 +66,12 @@ REFERENCE_BGR = (170, 170, 255)
 OUTPUT_BGR = (0, 0, 0)
 
 #: Choices of ``iou_of_drawings(method=...)``: the two rasters of :func:`rasterize`, and
-#: the exact areas of :mod:`.geometry`. The study's evaluation uses the first (its committed
-#: results were made with it).
+#: the exact areas of :mod:`.geometry`. The default, and what every evaluation uses since
+#: issue 22, is ``"geometry"`` (:data:`DEFAULT_IOU_METHOD`); the results committed before it
+#: were made with ``"opencv"``, which read 0.005-0.02 too high at a 2 mm pen.
 IOU_METHODS = ("opencv", "exact", "geometry")
+#: The IoU method of :func:`iou_of_drawings` by default: the exact areas.
+DEFAULT_IOU_METHOD = "geometry"
 
 Polylines = Sequence[np.ndarray]
 
@@ -352,7 +357,7 @@ def iou_of_drawings(
     out_polylines: Polylines,
     pen_width: float = DEFAULT_PEN_WIDTH,
     px_per_m: float = DEFAULT_PX_PER_M,
-    method: str = "opencv",
+    method: str = DEFAULT_IOU_METHOD,
 ) -> float:
     """IoU of two drawings inked with the same round pen.
 
@@ -370,15 +375,15 @@ def iou_of_drawings(
     method:
         One of :data:`IOU_METHODS`.
 
-        * ``"opencv"`` (default, the one the committed results use) and ``"exact"``: the
-          pixel IoU of :func:`rasterize` on one shared canvas (``px_per_m``); a pen
+        * ``"opencv"`` (the default before issue 22, what the results committed before it
+          used) and ``"exact"``: the pixel IoU of :func:`rasterize` on one shared canvas (``px_per_m``); a pen
           narrower than a pixel is widened to one. Against exact geometry at 0.25 mm
           pixels, ``"opencv"`` scored +0.009 and +0.013 too high on two real drawings at
           2 mm (+0.008 and +0.033 at 1 mm, +0.006 and +0.007 at 4 mm: its strokes come
           out about a quarter pixel too wide) and up to +0.06 on jittery test traces;
           ``"exact"`` -0.008 and +0.004 at 2 mm, and up to 0.05 on axis-parallel strokes
           and dots (whole pixel columns in or out).
-        * ``"geometry"``: |A ∩ B| / |A ∪ B| of the exact inked sets A, B — the board points
+        * ``"geometry"`` (the default): |A ∩ B| / |A ∪ B| of the exact inked sets A, B — the board points
           within ``pen_width / 2`` of a polyline (round caps and joins, dots as disks) —
           with no raster and no pixel (``px_per_m`` is not used): every scanline's inked
           length is exact, only the integration across the scanlines (:mod:`.geometry`,

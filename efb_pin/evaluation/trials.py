@@ -31,7 +31,7 @@ from ..hierarchy.runtime import AutonomousRun, run_autonomous, run_batch
 from ..hierarchy.trial import check_lower
 from ..run_settings import RunSettings
 from ..state import USED_JOINTS
-from .drawing import ink_polylines, iou_of_drawings, save_comparison_png
+from .drawing import DEFAULT_IOU_METHOD, ink_polylines, iou_of_drawings, save_comparison_png
 from .metrics import (
     METRICS,
     angular_error_mse,
@@ -76,11 +76,18 @@ def trial_metrics(run: AutonomousRun, recording: Demonstration, lower=None) -> d
         sp = correction_spectrum(run.calls["correction"], scale, dt_net)
         spectrum = {k: sp[k] for k in spectrum}
     by_width = {w: iou_of_drawings(ref, out, w * 1e-3) for w in PEN_WIDTHS_MM}
+    # the OpenCV raster's IoU, the metric of every result made before issue 22 (it reads
+    # 0.005-0.02 high): kept beside the exact one so that old and new numbers can be set
+    # side by side trial for trial; no table or statistic uses it
+    raster = {w: iou_of_drawings(ref, out, w * 1e-3, method="opencv") for w in (2, 4)}
     return {
         "seed": run.seed,
         "iou_2mm": by_width[2],
         "iou_4mm": by_width[4],
         "iou_by_width_mm": {str(w): v for w, v in by_width.items()},
+        "iou_method": DEFAULT_IOU_METHOD,
+        "iou_2mm_opencv": raster[2],
+        "iou_4mm_opencv": raster[4],
         "distance_mm": 1000.0 * dist,
         "angular_mse": angular_error_mse(th_up, th),
         "angular_signed_sum": angular_error_signed_sum(th_up, th).tolist(),

@@ -37,8 +37,11 @@ __all__ = ["TRIAL_SEED", "CollectTask", "EvalTask", "RecordTask", "TrainTask", "
 TRIAL_SEED = 1000
 """Trial i of every cell uses seed TRIAL_SEED + i: without and with feedback are paired."""
 
-EVAL_VERSION = "1"
-"""Version of what an evaluation document holds (the metrics, pen widths, traces)."""
+EVAL_VERSION = "2"
+"""Version of what an evaluation document holds (the metrics, pen widths, traces). "2"
+(issue 22): the IoUs are the exact-geometry ones (``iou_of_drawings(method="geometry")``),
+with the OpenCV raster's of version "1" kept beside as ``iou_2mm_opencv`` / ``iou_4mm_opencv``;
+no stored evaluation of version "1" is reused."""
 
 
 def taught(training: dict) -> str:
