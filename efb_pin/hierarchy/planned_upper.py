@@ -57,11 +57,11 @@ from ..dynamics.kinematics import PEN_DOWN, pen_positions, solve_ik
 from ..dynamics.model import RobotModel, load_crane_x7
 from ..errors import UnreachableBoard
 from ..operator.characters import check_char
-from ..operator.plan import Variation, plan_writing
+from ..operator.plan import Variation, WritingPlan, plan_writing
 from ..recording import ArmRecord, Demonstration
 from ..state import LOCKED_JOINT
 
-__all__ = ["planned_demonstration"]
+__all__ = ["demonstration_of_plan", "planned_demonstration"]
 
 _IK_TOL = 1e-14
 """Squared pose error at which the IK of one sample stops: about 0.1 µm and 0.1 µrad."""
@@ -108,8 +108,38 @@ def planned_demonstration(
     index = check_int(index, "index", 0)
     var = variation if variation is not None else Variation()
     robot = robot or load_crane_x7()
+    plan = plan_writing(char, setup.style, var, dt=float(setup.gains.dt))
+    return demonstration_of_plan(plan, char, setup, robot, var, seed, index)
+
+
+def demonstration_of_plan(
+    plan: WritingPlan,
+    label: str,
+    setup: CollectionSetup,
+    robot: RobotModel,
+    variation: Variation,
+    seed: int = 0,
+    index: int = 0,
+    meta: dict | None = None,
+) -> Demonstration:
+    """The planned :class:`~efb_pin.recording.Demonstration` of a writing plan made with
+    ``setup.style`` and ``variation`` at ``setup.gains.dt`` (the model: this module's
+    docstring): what :func:`planned_demonstration` returns for one character's plan, and
+    :func:`~efb_pin.hierarchy.planned_text.planned_text` for a line of text.
+
+    Args:
+        plan: The writing plan (board coordinates [m], height above the surface [m]).
+        label: The demonstration's ``character`` (the character, or the text) and the name
+            an unreachable sample's error gives.
+        setup, robot, variation: As for :func:`planned_demonstration` (already checked).
+        seed, index: Stored as ``seed`` and ``meta['index']``.
+        meta: Fields added to the demonstration's ``meta``.
+
+    Raises :class:`~efb_pin.errors.UnreachableBoard` if the arm cannot reach a planned point
+    with J3 locked.
+    """
+    char, var = label, variation
     board, dt = setup.board, float(setup.gains.dt)
-    plan = plan_writing(char, setup.style, var, dt=dt)
     # The follower's pen sinks only as far as the hand's spring (aimed press_depth below the
     # surface) and the board's spring in series let it: δ = h_aim k_hand / (k_hand + k_board).
     share = setup.style.stiffness / (setup.style.stiffness + board.stiffness)
@@ -162,7 +192,7 @@ def planned_demonstration(
         "model": "theta: IK of the writing plan (depth scaled by k_hand/(k_hand+k_board)), J3 locked; omega: central differences; "
         "tau = -J_v^T F, F the board's contact law at the planned depth (0 at pen-up); "
         "leader: same theta, omega, tau negated",
-    }
+    } | (meta or {})
     return Demonstration(
         character=char,
         seed=seed,
