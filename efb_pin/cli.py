@@ -149,8 +149,13 @@ def _cmd_study(a) -> int:
     a._hint = lambda a: ("every task that finished is in the store; the same command resumes "
                          "the study without redoing them")
     res = run(spec, a.out, executor=a.executor, workers=a.workers, ray_address=a.ray_address,
-              progress=not a.quiet, train=not a.no_train)
+              progress=not a.quiet, train=not a.no_train, layers=a.layers,
+              save_layers=a.save_layers)
     t = res["timings"]
+    if t.get("installed_layers"):
+        print(f"installed {len(t['installed_layers'])} committed lower layers from {a.layers}")
+    if t.get("saved_layers"):
+        print(f"saved {len(t['saved_layers'])} lower layers into {a.save_layers}")
     print(f"study {spec.name!r}: {len(res['docs'])} evaluations, {t['wall_seconds'] / 60:.1f} min; "
           f"report: {Path(a.out) / 'report.html'}")
     if res["missing"]:
@@ -324,6 +329,14 @@ def build_parser() -> argparse.ArgumentParser:
     st.add_argument("--no-train", action="store_true",
                     help="train nothing: evaluate what the store has trained (e.g. while "
                     "trainings run elsewhere); the report lists what is missing")
+    st.add_argument("--layers", default=None, metavar="DIR",
+                    help="committed lower layers (e.g. docs/results/layers): the store gets "
+                    "those it lacks, each checked against this machine's demonstrations, "
+                    "before anything runs; with --no-train a committed result is "
+                    "re-evaluated without training")
+    st.add_argument("--save-layers", default=None, metavar="DIR",
+                    help="after the study, copy its trained lower layers into DIR (one "
+                    "folder per study cell, what --layers reads)")
     st.set_defaults(func=_cmd_study)
     return p
 

@@ -320,3 +320,142 @@ def test_the_dry_runs_rates_are_the_median_of_recent_runs(tmp_path, monkeypatch)
     assert doc["train_mlp_per_epoch"] == pytest.approx(0.3)
     (tmp_path / "rates.json").write_text("not json")
     assert runner._rates() == runner.DEFAULT_RATES
+
+
+# ----------------------------------------------------------------------------- committed layers
+
+
+def _cell_names(folder: Path) -> list[str]:
+    return sorted(p.name for p in folder.iterdir() if p.is_dir())
+
+
+def test_a_cell_name_is_the_cells_not_its_datas():
+    """A committed layer is found by its study cell (the TrainTask's fields and the training
+    version), never by its data's hash, which differs in the last bits on another CPU. The
+    name is pinned so that a change of the identity (which orphans every committed layer)
+    cannot pass unnoticed."""
+    from efb_pin.study.layers import cell_name
+
+    plan = expand(PRESETS["paper"])
+    names = [cell_name(t) for t in plan.trains]
+    assert len(set(names)) == len(names) == 12
+    main_mlp = next(t for t in plan.trains if t.network == "mlp" and t.seed == 0
+                    and t.content == "theta,dtheta,tau" and t.timing == "paper")
+    assert cell_name(main_mlp) == "mlp_theta+dtheta+tau_paper_s0_on_A_6851c5fa04"
+
+
+def test_run_status_takes_a_folder_without_last_weights_only_when_marked(tmp_path):
+    """A committed layer ships best.* and last.json, not last.safetensors: without its
+    marker such a folder is an unfinished run; with it, finished and loadable."""
+    from synthetic import make_demo
+
+    from efb_pin.learning import Recipe, load_lower_layer, train_lower_layer
+    from efb_pin.learning.checkpoint import run_status
+    from efb_pin.errors import UnfinishedRun
+
+    run = tmp_path / "run"
+    train_lower_layer([make_demo(0), make_demo(1)], [make_demo(2)], recipe=Recipe(epochs=2),
+                      out_dir=run, progress=False)
+    assert run_status(run)["finished"]
+    (run / "last.safetensors").unlink()
+    status = run_status(run)
+    assert not status["finished"] and "last.safetensors" in status["reason"]
+    with pytest.raises(UnfinishedRun):
+        load_lower_layer(run)
+    for marker in ("installed.json", "cell.json"):
+        (run / marker).write_text("{}")
+        assert run_status(run)["finished"]
+        assert load_lower_layer(run).config["epoch"] >= 1
+        (run / marker).unlink()
+
+
+@pytest.mark.integration
+def test_committed_layers_reevaluate_a_study_without_training(smoke, tmp_path):
+    """--save-layers writes one folder per cell; --layers into an EMPTY store with
+    --no-train installs them (checked against the demonstrations collected here) and gives
+    the very result files of the study that trained them; saving again changes nothing."""
+    store_ref, out_ref, _ = smoke
+    layers = tmp_path / "layers"
+    _finish(_study(store_ref, tmp_path / "o1", "--no-train", "--save-layers", str(layers)))
+    names = _cell_names(layers)
+    assert len(names) == len(expand(PRESETS["smoke"]).trains) == 3
+    for n in names:
+        files = sorted(p.name for p in (layers / n).iterdir())
+        assert files == sorted(["best.safetensors", "best.json", "last.json", "history.json",
+                                "cell.json"])
+    before = {p: p.read_bytes() for p in layers.rglob("*") if p.is_file()}
+    _finish(_study(store_ref, tmp_path / "o2", "--no-train", "--save-layers", str(layers)))
+    assert {p: p.read_bytes() for p in layers.rglob("*") if p.is_file()} == before
+
+    store, out = tmp_path / "store", tmp_path / "out"
+    log = _finish(_study(store, out, "--no-train", "--layers", str(layers)))
+    assert "installed 3 committed lower layers" in log
+    assert _result_files(out) == _result_files(out_ref)
+    installed = [json.loads(p.read_text()) for p in store.glob("lower_*/installed.json")]
+    assert len(installed) == 3 and all(d["match"] == "exact" for d in installed)
+    timings = json.loads((out / "results" / "timings.json").read_text())
+    assert sorted(d["cell"] for d in timings["installed_layers"]) == names
+
+
+@pytest.mark.integration
+def test_committed_layers_on_other_data_install_within_tolerance_or_are_refused(smoke, tmp_path):
+    """Another CPU re-collects demonstrations that differ in the last bits: their hash
+    differs, the training statistics agree to far within NORMALIZER_TOLERANCE, and the
+    layer is installed with the difference recorded. Demonstrations that differ for real
+    (a 2 % change of the joint angles: a changed plant or operator) are refused with a
+    warning, and the cell stays missing under --no-train."""
+    import hashlib
+    import shutil
+    from dataclasses import replace
+
+    import numpy as np
+
+    from efb_pin.recording import load_demonstrations, save_demonstrations
+
+    store_ref, _, _ = smoke
+    layers = tmp_path / "layers"
+    _finish(_study(store_ref, tmp_path / "o1", "--no-train", "--save-layers", str(layers)))
+
+    def store_with(scale: float, name: str) -> Path:
+        store = tmp_path / name
+        store.mkdir()
+        for f in store_ref.glob("*.h5"):  # the demonstrations and recordings, nothing trained
+            shutil.copy(f, store / f.name)
+            shutil.copy(f.with_name(f.name + ".sha256"), store / (f.name + ".sha256"))
+        for f in store.glob("demos_*.h5"):
+            demos = []
+            for d in load_demonstrations(f):
+                th = np.array(d.follower.theta)
+                th[1:] = th[1:] * scale + (1e-12 if scale == 1.0 else 0.0)
+                demos.append(replace(d, follower=replace(d.follower, theta=th)))
+            save_demonstrations(f, demos, overwrite=True)
+            digest = hashlib.sha256(f.read_bytes()).hexdigest()
+            f.with_name(f.name + ".sha256").write_text(digest + "\n")
+        return store
+
+    near = store_with(1.0, "near")
+    log = _finish(_study(near, tmp_path / "out_near", "--no-train", "--layers", str(layers)))
+    assert "installed 3 committed lower layers" in log
+    docs = [json.loads(p.read_text()) for p in near.glob("lower_*/installed.json")]
+    assert len(docs) == 3
+    for d in docs:
+        assert d["match"] == "within tolerance", d
+        assert 0 < d["normalizer_difference"] < 1e-6
+
+    far = store_with(1.02, "far")
+    log = _finish(_study(far, tmp_path / "out_far", "--no-train", "--layers", str(layers)))
+    assert "installed" not in log and "is not used" in log and "train it again" in log
+    assert "evaluations are missing" in log
+    assert not list(far.glob("lower_*/installed.json"))
+
+
+def test_bad_layer_folders_are_refused_before_any_work(tmp_path):
+    from efb_pin.study.runner import run
+
+    f = tmp_path / "file"
+    f.write_text("x")
+    with pytest.raises(InvalidInput, match=r"--layers .*missing is not a folder"):
+        run(PRESETS["smoke"], tmp_path / "out", layers=tmp_path / "missing")
+    with pytest.raises(InvalidInput, match=r"--save-layers .*file exists and is not a folder"):
+        run(PRESETS["smoke"], tmp_path / "out", save_layers=f)
+    assert not (tmp_path / "out").exists()

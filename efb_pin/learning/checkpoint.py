@@ -188,6 +188,13 @@ def _recipe_epochs(cfg: dict) -> int | None:
     return e if isinstance(e, int) and not isinstance(e, bool) else None
 
 
+#: Files that mark a run folder shipped without its last epoch's weights: a lower layer
+#: committed to a repository (``cell.json``) or installed from one into a store
+#: (``installed.json``), see :mod:`efb_pin.study.layers`. Only the best weights are
+#: evaluated; ``last.json`` still shows that the training reached its epochs.
+WEIGHTLESS_LAST = ("cell.json", "installed.json")
+
+
 def run_status(run_dir: str | os.PathLike) -> dict:
     """What a run folder holds, without loading weights: ``{"finished": bool, "epoch": int
     | None, "epochs": int | None, "reason": str}`` (``reason`` says why it is unfinished).
@@ -199,6 +206,8 @@ def run_status(run_dir: str | os.PathLike) -> dict:
     out = {"finished": False, "epoch": None, "epochs": None, "reason": ""}
     missing = [n for n in ("best.safetensors", "best.json", "last.safetensors", "last.json")
                if not (d / n).is_file()]
+    if missing == ["last.safetensors"] and any((d / m).is_file() for m in WEIGHTLESS_LAST):
+        missing = []  # a committed or installed layer: its last.json shows the end, no weights
     if missing:
         out["reason"] = f"it lacks {', '.join(missing)}"
         if (d / "last.json").is_file():

@@ -218,6 +218,8 @@ def run(
     progress: bool = True,
     report: bool = True,
     train: bool = True,
+    layers: str | os.PathLike | None = None,
+    save_layers: str | os.PathLike | None = None,
 ) -> dict:
     """Run ``spec`` and write its results, tables, figures and report into ``out``.
 
@@ -226,7 +228,10 @@ def run(
     already holds are run (e.g. while the trainings run elsewhere); the report then covers
     what is there and lists what is missing. Results, tables and the report are rewritten as
     evaluations finish (at most once a minute) and once at the end, so an interrupted study
-    leaves the report of what it finished.
+    leaves the report of what it finished. ``layers`` is a folder of committed lower layers
+    (:mod:`.layers`): those the store lacks are checked and installed first, so that with
+    ``train=False`` a committed result is re-evaluated without training; ``save_layers``
+    a folder into which the study's trained lower layers are copied at the end.
     Returns ``{"plan": Plan, "docs": {eval key: document}, "missing": [...], "timings": {...}}``.
     """
     check_choice("executor", executor, EXECUTORS)
@@ -237,6 +242,10 @@ def run(
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise InvalidInput(f"--out {out} exists and is not a folder")
+    if layers is not None and not Path(layers).is_dir():
+        raise InvalidInput(f"--layers {layers} is not a folder of committed lower layers")
+    if save_layers is not None and Path(save_layers).exists() and not Path(save_layers).is_dir():
+        raise InvalidInput(f"--save-layers {save_layers} exists and is not a folder")
     from .store import cache_dir
 
     if store is not None:
@@ -246,6 +255,13 @@ def run(
     plan = expand(spec)
     workers = workers or os.cpu_count() or 1
     t_start = time.perf_counter()
+    installed = []
+    if layers is not None:
+        from .layers import install_layers
+
+        installed = [{"cell": i.cell, "match": i.match,
+                      "normalizer_difference": i.normalizer_difference}
+                     for i in install_layers(plan, layers)]
     rate = matmul_rate(spec.train_threads)  # the training floor's rate, measured first
     # [time of the last write, how long it took]: the outputs of a big study (figures of
     # 36 characters, hundreds of evaluations read back) take a while to write, so the
@@ -261,7 +277,8 @@ def run(
         timings = {"stages": dict(stage_seconds or {}),
                    "wall_seconds": now - t_start,
                    "executor": executor, "workers": workers, "complete": not missing,
-                   "training": _training_floor(measured_box.get("m", {}), rate)}
+                   "training": _training_floor(measured_box.get("m", {}), rate),
+                   **({"installed_layers": installed} if installed else {})}
         if report:
             from .report import write_study_outputs
 
@@ -277,7 +294,12 @@ def run(
         stage_seconds, measured = _run_ray(plan, store, workers, ray_address, progress, train)
         measured_box["m"] = measured
     _update_rates(measured)
-    return outputs(True, stage_seconds)
+    res = outputs(True, stage_seconds)
+    if save_layers is not None:
+        from .layers import save_layers as save
+
+        res["timings"]["saved_layers"] = save(plan, save_layers)
+    return res
 
 
 def _update_rates(measured: dict) -> None:
