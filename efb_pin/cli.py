@@ -1,4 +1,4 @@
-"""The ``efb-pin`` command line: collect, train, run, export, demo, study.
+"""The ``efb-pin`` command line: collect, train, run, export, demo, write, study.
 
 Parsing only: each command checks its arguments and its output path before any work and
 hands them to the library function that does the work (the demo's own steps are in
@@ -223,6 +223,34 @@ def _cmd_export(a) -> int:
     return 0
 
 
+def _cmd_write(a) -> int:
+    from .run_settings import FeedbackLaw, RunSettings, get_timing
+    from .writing import write_text
+
+    timing = {}
+    if a.timing:
+        t = get_timing(a.timing)
+        timing = {"horizon": t.horizon, "refresh": t.refresh}
+    law = FeedbackLaw(a.feedback_law, kp=a.feedback_gain, ki=a.ki, kd=a.kd)
+    settings = RunSettings(feedback=not a.no_feedback, reading=a.feedback_mode, law=law, **timing)
+    a._hint = lambda a: f"nothing was written to {a.out}"
+    # write_text checks the text, its fit on the board, the folder and the checkpoint before
+    # any planning or simulation
+    res = write_text(a.text, a.checkpoint, a.out, height=a.height, settings=settings,
+                     seed=a.seed, overwrite=a.overwrite, allow_unfinished=a.allow_unfinished)
+    print(f"{res.text!r} written by {a.checkpoint} "
+          f"({'w/' if settings.feedback else 'w/o'} feedback), cap height "
+          f"{res.layout.height * 1e3:g} mm:\n")
+    print(res.table())
+    if res.run.diverged:
+        print(f"\nthe run diverged: {res.run.diverged}")
+    print(f"\nmean per-character IoU at 4 mm: {res.mean_iou_4mm:.3f} (2 mm: "
+          f"{res.mean_iou_2mm:.3f}); {res.info['duration_s']:.1f} s of writing, planned in "
+          f"{res.info['plan_seconds']:.1f} s, run in {res.info['run_seconds']:.1f} s")
+    print(f"wrote {res.out_dir}/ (drawing.png, metrics.json, scene.html)")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     from .learning.dataset import UPPER_CONTENTS
     from .run_settings import LAWS, READINGS, TIMINGS, FeedbackLaw, RunSettings
@@ -313,6 +341,34 @@ def build_parser() -> argparse.ArgumentParser:
     d = sub.add_parser("demo", help="the whole study for one character")
     add_demo_arguments(d)
     d.set_defaults(func=run_demo)
+
+    from .hierarchy.planned_text import DEFAULT_TEXT_HEIGHT, MIN_TEXT_HEIGHT
+
+    w = sub.add_parser("write", help="write a line of text (A-Z, 0-9, spaces) autonomously "
+                       "from a planned upper layer, no demonstration of it needed")
+    w.add_argument("text", help='the text, e.g. "HELLO 42" (upper case, digits, spaces)')
+    w.add_argument("--checkpoint", required=True, help="a run folder or .safetensors")
+    w.add_argument("--height", type=float, default=DEFAULT_TEXT_HEIGHT,
+                   help=f"cap height [m] (default {DEFAULT_TEXT_HEIGHT:g}, at least "
+                   f"{MIN_TEXT_HEIGHT:g}); the line must fit the board")
+    w.add_argument("--no-feedback", action="store_true")
+    w.add_argument("--feedback-mode", default=run.reading, choices=list(READINGS),
+                   help=f"the reading of the prediction f^(k+1) (default {run.reading})")
+    w.add_argument("--feedback-gain", type=float, default=law.kp,
+                   help=f"gain g, the kp of the law (the paper: {law.kp:g})")
+    w.add_argument("--feedback-law", default=law.law, choices=list(LAWS),
+                   help="law on the error: p (the paper's), pi, pid")
+    w.add_argument("--ki", type=float, default=law.ki, help="integral gain [1/s] (pi, pid)")
+    w.add_argument("--kd", type=float, default=law.kd, help="derivative gain [s] (pid)")
+    w.add_argument("--timing", default=None, choices=list(TIMINGS),
+                   help="upper-layer timing at run time (default: the network's training timing)")
+    w.add_argument("--seed", type=int, default=0, help="the run's seed (sensor noise, start pose)")
+    w.add_argument("--allow-unfinished", action="store_true",
+                   help="use a checkpoint of an interrupted training (refused otherwise)")
+    w.add_argument("--out", required=True, help="output folder (written whole): drawing.png, "
+                   "metrics.json, scene.html")
+    w.add_argument("--overwrite", action="store_true")
+    w.set_defaults(func=_cmd_write)
 
     st = sub.add_parser("study", help="a whole study (preset or TOML spec): tasks, tables, report")
     st.add_argument("--preset", default=None, choices=["paper", "smoke"],

@@ -36,7 +36,7 @@ import numpy as np
 from ._checks import check_instance, check_seed
 from .collect import CollectionSetup
 from .errors import InvalidInput
-from .evaluation.drawing import ink_polylines, iou_of_drawings, save_comparison_png
+from .evaluation.drawing import DEFAULT_PX_PER_M, ink_polylines, iou_of_drawings, save_comparison_png
 from .hierarchy.planned_text import DEFAULT_TEXT_HEIGHT, TextLayout, layout_text, planned_text
 from .hierarchy.runtime import AutonomousRun, run_autonomous
 from .hierarchy.trial import check_lower
@@ -52,6 +52,10 @@ WRITE_FILES = ("drawing.png", "metrics.json", "scene.html")
 PEN_WIDTHS_MM = (2, 4)
 """Pen widths [mm] of the per-character IoU: the paper's 2 mm and the 4 mm the README
 quotes."""
+
+_PNG_WIDTH = 1200
+"""Width [px] of ``drawing.png``'s line at least (a short line at the default 0.25 mm per
+pixel would be a few hundred pixels)."""
 
 _HTML_FPS = 15
 """Frame rate of ``scene.html``'s animation: a line takes a minute or more to write, and at
@@ -241,11 +245,13 @@ def write_text(
     metrics = json_text(result.to_dict())  # before any file: a document that cannot be written fails here
     ref = ink_polylines(upper.pen_xy, upper.ink)
     with staged_dir(final, overwrite, WRITE_FILES, "write folder") as tmp:
-        title = (f"{layout.text!r}  mean IoU {result.mean_iou_2mm:.2f} (2 mm), "
-                 f"{result.mean_iou_4mm:.2f} (4 mm)"
+        title = (f"{layout.text!r}  mean IoU 2 mm {result.mean_iou_2mm:.2f}, "
+                 f"4 mm {result.mean_iou_4mm:.2f}"
                  + ("" if run.diverged is None else "  (diverged)"))
+        # at least _PNG_WIDTH pixels across the line, whatever its height
+        ppm = max(DEFAULT_PX_PER_M, _PNG_WIDTH / (layout.width + 0.02))
         save_comparison_png(tmp / "drawing.png", ref, ink_polylines(run.pen_xy, run.ink),
-                            title=title)
+                            px_per_m=ppm, title=title)
         write_text_atomic(tmp / "metrics.json", metrics)
         _scene(tmp / "scene.html", robot, run, upper)
     result.out_dir = final

@@ -83,9 +83,10 @@ LETTER_GAP = 0.3
 SPACE_WIDTH = 0.6
 #: Margin kept free along every edge of the board [m]: one pen lift (8 mm) and a little.
 EDGE_MARGIN = 0.01
-#: Default cap height [m]: see :func:`layout_text` (where a lower layer taught at the centre
-#: writes well).
-DEFAULT_TEXT_HEIGHT = 0.02
+#: Default cap height [m]: "HELLO 42" is then 73 mm wide, within ±4 cm of the writing centre,
+#: where a lower layer taught on characters written there still writes (see
+#: :func:`layout_text`; the board would take 52 mm letters for it).
+DEFAULT_TEXT_HEIGHT = 0.01
 #: Smallest cap height [m]: below it the 2 mm pen's strokes of a glyph run into each other.
 MIN_TEXT_HEIGHT = 0.005
 
@@ -182,8 +183,8 @@ def layout_text(
         setup: The board and the person's style (its ``center`` is the line's centre).
         height: Cap height [m], :data:`MIN_TEXT_HEIGHT` or more. The default,
             :data:`DEFAULT_TEXT_HEIGHT`, keeps a short line near the centre, where a lower
-            layer taught there writes: one taught on 'A' at the centre loses the strokes
-            beyond about 3 cm to either side (docs/writing.md).
+            layer taught there writes: one taught on 'A' at the centre wrote nothing of an
+            'A' placed 8 cm to either side (docs/writing.md).
         robot: For the reach check (default: the CRANE-X7).
 
     Raises :class:`~efb_pin.errors.UnknownCharacter` for a character the font cannot write,
