@@ -60,6 +60,7 @@ _LAZY = {
     "load_lower_layer": "efb_pin.learning.checkpoint",
     "run_autonomous": "efb_pin.hierarchy.runtime",
     "evaluate": "efb_pin.evaluation.trials",
+    "write_text": "efb_pin.writing",
 }
 
 
@@ -106,6 +107,7 @@ __all__ = [
     "run_autonomous",
     "save_demonstrations",
     "train_lower_layer",
+    "write_text",
     "CheckpointError",
     "EfbPinError",
     "FeedbackLaw",
