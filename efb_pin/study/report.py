@@ -56,6 +56,19 @@ def _fmt(v, fmt: str) -> str:
     return "—" if v is None else fmt.format(v)
 
 
+#: The footnote of a table with rows of evaluation version 1 (made before issue 22).
+RASTER_NOTE = ("† evaluated with the OpenCV raster IoU (evaluation version 1, before issue 22), "
+               "which reads about 0.005-0.02 too high at a 2 mm pen; not yet re-evaluated "
+               "with the exact IoU. A paired effect's two sides share the metric.")
+
+
+def _iou_method(docs: list[dict]) -> str:
+    """``"geometry"`` (exact, evaluation version 2 on), ``"opencv"`` (version 1) or
+    ``"mixed"`` for a cell's documents."""
+    methods = {"opencv" if str(d.get("version")) == "1" else "geometry" for d in docs}
+    return methods.pop() if len(methods) == 1 else "mixed"
+
+
 def cell_rows(docs: list[dict]) -> list[dict]:
     """One row per (network, content, training timing, character, teaching set, run
     variant): pooled
@@ -71,7 +84,8 @@ def cell_rows(docs: list[dict]) -> list[dict]:
                "taught": rk[4], "run": run, "label": _run_label(run),
                "seeds": sorted({d["training"]["seed"] for d in ds}),
                "recordings": sorted({d["recording"] for d in ds}),
-               "epochs": sorted({d["training"]["epochs"] for d in ds})}
+               "epochs": sorted({d["training"]["epochs"] for d in ds}),
+               "iou_method": _iou_method(ds)}
         for m, *_ in _METRICS:
             row[m] = pooled(ds, m)
         widths = sorted({w for d in ds for t in d["trials"] for w in t.get("iou_by_width_mm", {})},
@@ -125,9 +139,13 @@ def part_tables(name: str, docs: list[dict]) -> list[tuple[str, str, list[list[s
         ["trained on"] if vary_timing else []) + (["taught"] if vary_taught else []) + [
         "char", "feedback"]
 
+    raster = any(r["iou_method"] != "geometry" for r in rows)
+
     def _lead(r: dict) -> list[str]:
-        # the columns that tell rows apart: only what varies within the part
-        return [r["network"]] + ([f"[{r['content'].replace(',', ', ')}]"] if vary_content else []) + (
+        # the columns that tell rows apart: only what varies within the part; a dagger marks
+        # a row still scored with the old raster IoU (RASTER_NOTE)
+        mark = " †" if r["iou_method"] != "geometry" else ""
+        return [r["network"] + mark] + ([f"[{r['content'].replace(',', ', ')}]"] if vary_content else []) + (
             [r["train_timing"]] if vary_timing else []) + ([r["taught"]] if vary_taught else []) + [
             r["character"], r["label"]]
     body, csv_rows = [], [["network", "content", "train_timing", "character", "taught", "run",
@@ -144,8 +162,10 @@ def part_tables(name: str, docs: list[dict]) -> list[tuple[str, str, list[list[s
         div = r["iou_2mm"]["n_diverged"]
         trials = f"{len(r['seeds'])}×{len(r['recordings'])}×{n // max(1, len(r['seeds']) * len(r['recordings']))}"
         body.append(lead + cells + [trials + (f" ({div} diverged)" if div else "")])
+    note = f"\n\n{RASTER_NOTE}" if raster else ""
     tables = [(f"{name}: mean ± std over seeds × recordings × trials",
-               markdown_table(head + [m[1] for m in _METRICS] + ["seeds×rec×trials"], body), csv_rows)]
+               markdown_table(head + [m[1] for m in _METRICS] + ["seeds×rec×trials"], body) + note,
+               csv_rows)]
     eff_rows, eff_csv = [], [["network", "content", "train_timing", "character", "taught", "run", "metric",
                               "mean_diff", "ci_lo", "ci_hi", "helped", "pairs"]]
     for r in rows:
@@ -167,7 +187,7 @@ def part_tables(name: str, docs: list[dict]) -> list[tuple[str, str, list[list[s
     if eff_rows:
         eh = head + ["ΔIoU 2 mm [95 % CI]", "IoU helped", "Δangular MSE [95 % CI]", "angle helped"]
         tables.append((f"{name}: feedback effect (with − without, paired), cluster-bootstrap 95 % CI",
-                       markdown_table(eh, eff_rows), eff_csv))
+                       markdown_table(eh, eff_rows) + note, eff_csv))
     loop_rows, loop_csv = [], [["network", "content", "train_timing", "character", "taught", "run",
                                 "share_above_20hz", "lag1_autocorr", "rms_z"]]
     for r in rows:
