@@ -22,6 +22,7 @@ training into the same run folder replaces it.
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import json
 import math
@@ -214,45 +215,55 @@ def train_lower_layer(
     the MLP recipe trains about twice as fast (``benchmarks/bench_learning.py``). The
     sidecar records a precision other than float32.
     """
+    check_threads(threads)
+    with torch_threads(threads):
+        return _train(
+            train_demos, val_demos, model, upper, recipe, seed, out_dir, progress, overwrite,
+            precision,
+        )
+
+
+def check_threads(threads) -> None:
+    """Refuse a ``threads`` that is not None or an int from 1 to MAX_THREADS."""
     if threads is not None and (
         isinstance(threads, bool) or not isinstance(threads, (int, np.integer))
         or not 1 <= threads <= MAX_THREADS  # more than any machine's cores
     ):
         raise InvalidInput(f"threads={threads!r} must be an int from 1 to {MAX_THREADS} or None")
-    prev_threads = torch.get_num_threads()
+
+
+@contextlib.contextmanager
+def torch_threads(threads: int | None):
+    """torch's intra-op threads set to ``threads`` (None: left alone) for the block, then
+    restored."""
+    prev = torch.get_num_threads()
     if threads is not None:
         torch.set_num_threads(int(threads))
     try:
-        return _train(
-            train_demos, val_demos, model, upper, recipe, seed, out_dir, progress, overwrite,
-            precision,
-        )
+        yield
     finally:
-        torch.set_num_threads(prev_threads)
+        torch.set_num_threads(prev)
 
 
-def _train(train_demos, val_demos, model, upper, recipe, seed, out_dir, progress, overwrite,
-           precision="float32"):
-    """The training itself; see :func:`train_lower_layer`."""
+def check_training(train_demos, val_demos, model, upper, recipe, precision):
+    """The arguments every training shares, checked before any work: ``(train_demos,
+    val_demos, autocast)`` (lists; the autocast factory of :func:`_autocast`)."""
     train_demos = check_items(train_demos, "train_demos", Demonstration)
     val_demos = check_items(val_demos, "val_demos", Demonstration)
     check_choice("model", model, MODEL_KINDS)
     autocast = _autocast(precision)
     check_choice("upper", upper, UPPER_CONTENTS)
     check_instance(recipe, "recipe", Recipe)
-    seed = check_seed(seed, minimum=-(2**63))  # torch's range
-    out = check_path(out_dir, "out_dir") if out_dir is not None else None
-    if out is not None:  # before any work: a bad folder is found now, not after the training
-        check_output_dir(out, overwrite, RUN_FILES, "run folder")
+    return list(train_demos), list(val_demos), autocast
 
-    train_demos, val_demos = list(train_demos), list(val_demos)
-    train, val, norm = build_dataset(train_demos, val_demos, upper, recipe)
 
-    torch.manual_seed(int(seed))
-    net = make_model(model, train.d_in, 2 * STATE_DIM)
-    gen = torch.Generator().manual_seed(int(seed))
-    opt = torch.optim.Adam(net.parameters(), lr=recipe.lr)
-    base = {
+def base_sidecar(model: str, upper: str, recipe: Recipe, seed: int, net: nn.Module,
+                 train: SequenceDataset, norm: Normalizer, train_demos: list,
+                 val_demos: list, precision: str, extra: dict | None = None) -> dict:
+    """The sidecar fields every checkpoint of one training shares (its identity, plus the
+    machine): see :mod:`efb_pin.learning.checkpoint`. ``extra`` (e.g. ``{"batched": G}``)
+    is part of the identity."""
+    return {
         "format": CHECKPOINT_FORMAT,
         "version": CHECKPOINT_VERSION,
         "model": model,
@@ -274,48 +285,17 @@ def _train(train_demos, val_demos, model, upper, recipe, seed, out_dir, progress
         "torch_threads": torch.get_num_threads(),
         "training_version": TRAINING_VERSION,
         **({} if precision == "float32" else {"precision": precision}),
+        **(extra or {}),
         "efb_pin_version": __version__,
         "torch_version": torch.__version__,
         # where it was trained (CPU, code paths): stored beside, never in the run identity
         "machine": machine_info(),
     }
-    history: dict[str, list] = {
-        "epoch": [],
-        "train_loss": [],
-        "val_loss": [],
-        "val_loss_masked": [],
-    }
-    written: set[str] = set()
 
-    def ow(name: str) -> bool:
-        was = name in written
-        written.add(name)
-        return overwrite or was
 
-    stage = work = None
-    if out is not None:
-        stage = StagedDir(out, overwrite, RUN_FILES, "run folder")
-        work = stage.path
-
-    def save(name: str, sidecar: dict) -> None:
-        assert work is not None
-        save_checkpoint(
-            work / f"{name}.safetensors",
-            net,
-            sidecar,
-            overwrite=ow(f"{name}.safetensors") | ow(f"{name}.json"),
-        )
-
-    def save_history() -> None:
-        assert work is not None
-        write_text_atomic(
-            work / "history.json", json.dumps(history, indent=1) + "\n", ow("history.json")
-        )
-
-    best_state = copy.deepcopy(net.state_dict())
-    best_epoch, best_val, best_side = 0, math.inf, None
-    n = len(train)
-    bs = recipe.batch_size
+@contextlib.contextmanager
+def deterministic_training():
+    """torch's deterministic algorithms on (warn only) for the block, then restored."""
     prev_det = torch.are_deterministic_algorithms_enabled()
     prev_warn = torch.is_deterministic_algorithms_warn_only_enabled()
     torch.use_deterministic_algorithms(True, warn_only=True)
@@ -324,76 +304,174 @@ def _train(train_demos, val_demos, model, upper, recipe, seed, out_dir, progress
     # written before it is read): switched off for the training, restored after.
     prev_fill = torch.utils.deterministic.fill_uninitialized_memory
     torch.utils.deterministic.fill_uninitialized_memory = False
+    try:
+        yield
+    finally:
+        torch.use_deterministic_algorithms(prev_det, warn_only=prev_warn)
+        torch.utils.deterministic.fill_uninitialized_memory = prev_fill
+
+
+class RunLog:
+    """One network's record of a training: its history, its best epoch and, with ``out``,
+    its run folder (module docstring), built aside from the start.
+
+    Call :meth:`record` after every epoch, :meth:`finish` after the last, :meth:`release`
+    in a ``finally`` clause (an interrupted training keeps its ``.partial`` folder), then
+    :meth:`result`. ``net`` is read when a checkpoint is written: it must hold the epoch's
+    weights when :meth:`record` and :meth:`finish` are called.
+    """
+
+    def __init__(self, net: nn.Module, base: dict, recipe: Recipe, out: Path | None,
+                 overwrite: bool, title: str):
+        self.net, self.base, self.recipe, self.out = net, base, recipe, out
+        self.overwrite, self.title = overwrite, title
+        self.history: dict[str, list] = {
+            "epoch": [],
+            "train_loss": [],
+            "val_loss": [],
+            "val_loss_masked": [],
+        }
+        self._written: set[str] = set()
+        self.best_state = copy.deepcopy(net.state_dict())
+        self.best_epoch, self.best_val, self.best_side = 0, math.inf, None
+        self._last: tuple[int, float, float] | None = None
+        self.stage = StagedDir(out, overwrite, RUN_FILES, "run folder") if out is not None else None
+
+    def _ow(self, name: str) -> bool:
+        was = name in self._written
+        self._written.add(name)
+        return self.overwrite or was
+
+    def _save(self, name: str, sidecar: dict) -> None:
+        save_checkpoint(
+            self.stage.path / f"{name}.safetensors",
+            self.net,
+            sidecar,
+            overwrite=self._ow(f"{name}.safetensors") | self._ow(f"{name}.json"),
+        )
+
+    def _save_history(self) -> None:
+        write_text_atomic(self.stage.path / "history.json",
+                          json.dumps(self.history, indent=1) + "\n", self._ow("history.json"))
+
+    def record(self, epoch: int, train_loss: float, val_loss: float, val_masked: float) -> None:
+        """Epoch ``epoch`` is over: its losses into the history, the best weights kept (and
+        written), ``last.*`` and the history refreshed every 50 epochs. Raises
+        :class:`TrainingDiverged` on a non-finite loss."""
+        if not math.isfinite(train_loss) or not math.isfinite(val_loss):
+            raise TrainingDiverged(
+                f"training diverged at epoch {epoch}: train_loss={train_loss}, val_loss={val_loss}"
+            )
+        h = self.history
+        h["epoch"].append(epoch)
+        h["train_loss"].append(train_loss)
+        h["val_loss"].append(val_loss)
+        h["val_loss_masked"].append(val_masked)
+        self._last = (epoch, train_loss, val_loss)
+        if val_loss < self.best_val:
+            self.best_epoch, self.best_val = epoch, val_loss
+            self.best_state = copy.deepcopy(self.net.state_dict())
+            self.best_side = _sidecar(self.base, epoch, train_loss, val_loss, "best")
+            if self.stage is not None:
+                self._save("best", self.best_side)
+        if self.stage is not None and epoch % _SAVE_EVERY == 0 and epoch != self.recipe.epochs:
+            self._save("last", _sidecar(self.base, epoch, train_loss, val_loss, "last"))
+            self._save_history()
+
+    def finish(self) -> None:
+        """The training is over: the history, the loss plot, the final ``last.json`` last,
+        then the folder published."""
+        if self.stage is None:
+            return
+        self._save_history()
+        _plot_losses(self.stage.path / "loss.png", self.history, self.title, self._ow("loss.png"))
+        self._save("last", _sidecar(self.base, *self._last, "last"))
+        self.stage.publish()
+
+    def release(self) -> None:
+        if self.stage is not None:
+            self.stage.release()
+
+    def result(self, normalizer: Normalizer) -> TrainResult:
+        """The network with its best weights (eval mode) and the record."""
+        self.net.load_state_dict(self.best_state)
+        self.net.eval()
+        assert self.best_side is not None
+        return TrainResult(
+            model=self.net,
+            normalizer=normalizer,
+            config=self.best_side,
+            history=self.history,
+            best_epoch=self.best_epoch,
+            best_val_loss=self.best_val,
+            out_dir=self.out,
+        )
+
+
+def run_title(model: str, upper: str) -> str:
+    """The loss plot's title."""
+    return f"{model} lower layer, upper = [{upper}]"
+
+
+def _train(train_demos, val_demos, model, upper, recipe, seed, out_dir, progress, overwrite,
+           precision="float32"):
+
+
+    """The training itself; see :func:`train_lower_layer`."""
+    train_demos, val_demos, autocast = check_training(
+        train_demos, val_demos, model, upper, recipe, precision)
+    seed = check_seed(seed, minimum=-(2**63))  # torch's range
+    out = check_path(out_dir, "out_dir") if out_dir is not None else None
+    if out is not None:  # before any work: a bad folder is found now, not after the training
+        check_output_dir(out, overwrite, RUN_FILES, "run folder")
+
+    train, val, norm = build_dataset(train_demos, val_demos, upper, recipe)
+
+    torch.manual_seed(int(seed))
+    net = make_model(model, train.d_in, 2 * STATE_DIM)
+    gen = torch.Generator().manual_seed(int(seed))
+    opt = torch.optim.Adam(net.parameters(), lr=recipe.lr)
+    base = base_sidecar(model, upper, recipe, seed, net, train, norm, train_demos, val_demos,
+                        precision)
+    log = RunLog(net, base, recipe, out, overwrite, run_title(model, upper))
+    n = len(train)
+    bs = recipe.batch_size
     bar = None
     try:
-        bar = progress_bar(
-            range(1, recipe.epochs + 1),
-            disable=not progress,
-            desc=f"train {model} [{upper}]",
-            unit="epoch",
-        )
-        for epoch in bar:  # closed in the finally clause
-            net.train()
-            perm = torch.randperm(n, generator=gen)
-            noisy = add_input_noise(train.inputs, recipe.noise_var, gen)
-            total = 0.0
-            for start in range(0, n, bs):
-                check_stop()  # between minibatches, never inside torch (efb_pin._stop)
-                idx = perm[start : start + bs]
-                if autocast is None:
-                    pred, _ = net(noisy[idx])
-                else:  # the forward pass in bfloat16, the loss in float32
-                    with autocast():
-                        pred, _ = net(noisy[idx])
-                    pred = pred.float()
-                loss = nn.functional.mse_loss(pred, train.targets[idx])
-                opt.zero_grad(set_to_none=True)
-                loss.backward()
-                opt.step()
-                total += loss.item() * len(idx)
-            train_loss = total / n
-            val_loss, val_masked = validation_loss(net, val)
-            if not math.isfinite(train_loss) or not math.isfinite(val_loss):
-                raise TrainingDiverged(
-                    f"training diverged at epoch {epoch}: train_loss={train_loss}, val_loss={val_loss}"
-                )
-            history["epoch"].append(epoch)
-            history["train_loss"].append(train_loss)
-            history["val_loss"].append(val_loss)
-            history["val_loss_masked"].append(val_masked)
-            if val_loss < best_val:
-                best_epoch, best_val = epoch, val_loss
-                best_state = copy.deepcopy(net.state_dict())
-                best_side = _sidecar(base, epoch, train_loss, val_loss, "best")
-                if out is not None:
-                    save("best", best_side)
-            if out is not None and epoch % _SAVE_EVERY == 0 and epoch != recipe.epochs:
-                save("last", _sidecar(base, epoch, train_loss, val_loss, "last"))
-                save_history()
-            bar.set_postfix(train=f"{train_loss:.3g}", val=f"{val_loss:.3g}", best=best_epoch)
-        if stage is not None:  # finish the folder: the final last.json last, then publish
-            save_history()
-            _plot_losses(
-                work / "loss.png", history, f"{model} lower layer, upper = [{upper}]", ow("loss.png")
+        with deterministic_training():
+            bar = progress_bar(
+                range(1, recipe.epochs + 1),
+                disable=not progress,
+                desc=f"train {model} [{upper}]",
+                unit="epoch",
             )
-            save("last", _sidecar(base, epoch, train_loss, val_loss, "last"))
-            stage.publish()
+            for epoch in bar:  # closed in the finally clause
+                net.train()
+                perm = torch.randperm(n, generator=gen)
+                noisy = add_input_noise(train.inputs, recipe.noise_var, gen)
+                total = 0.0
+                for start in range(0, n, bs):
+                    check_stop()  # between minibatches, never inside torch (efb_pin._stop)
+                    idx = perm[start : start + bs]
+                    if autocast is None:
+                        pred, _ = net(noisy[idx])
+                    else:  # the forward pass in bfloat16, the loss in float32
+                        with autocast():
+                            pred, _ = net(noisy[idx])
+                        pred = pred.float()
+                    loss = nn.functional.mse_loss(pred, train.targets[idx])
+                    opt.zero_grad(set_to_none=True)
+                    loss.backward()
+                    opt.step()
+                    total += loss.item() * len(idx)
+                train_loss = total / n
+                val_loss, val_masked = validation_loss(net, val)
+                log.record(epoch, train_loss, val_loss, val_masked)
+                bar.set_postfix(train=f"{train_loss:.3g}", val=f"{val_loss:.3g}",
+                                best=log.best_epoch)
+            log.finish()
     finally:
         if bar is not None:
             bar.close()
-        if stage is not None:
-            stage.release()  # an interrupted training keeps its .partial folder
-        torch.use_deterministic_algorithms(prev_det, warn_only=prev_warn)
-        torch.utils.deterministic.fill_uninitialized_memory = prev_fill
-    net.load_state_dict(best_state)
-    net.eval()
-    assert best_side is not None
-    return TrainResult(
-        model=net,
-        normalizer=norm,
-        config=best_side,
-        history=history,
-        best_epoch=best_epoch,
-        best_val_loss=best_val,
-        out_dir=out,
-    )
+        log.release()  # an interrupted training keeps its .partial folder
+    return log.result(norm)
