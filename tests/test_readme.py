@@ -106,7 +106,7 @@ def _effects(block: str) -> dict[tuple[str, str], str]:
 
     out = {}
     for net, char, d, lo, hi in re.findall(
-            r"^\| (\w+) \| (\w) \| [^|]+ \| ([+-][\d.]+) \[([+-][\d.]+), ([+-][\d.]+)\] \|",
+            r"^\| (\w+)(?: †)? \| (\w) \| [^|]+ \| ([+-][\d.]+) \[([+-][\d.]+), ([+-][\d.]+)\] \|",
             block, re.M):
         out[net, char] = f"{two(d)} [{two(lo)}, {two(hi)}]"
     return out
