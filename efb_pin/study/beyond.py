@@ -1,9 +1,13 @@
 """What the studies beyond the paper add to a report: a gain sweep of the feedback law, the
-whole alphabet (with how far each character lies from the training data), and faults.
+whole alphabet (with how far each character lies from the training data), faults, and the
+planned upper layer against the replayed one.
 
 Each builder looks at a part's evaluations and draws only when the part holds that kind of
-study (P gains at three or more values; ten or more characters; pushes at the pen tip), so
-the paper's own study is unaffected.
+study (P gains at three or more values; ten or more characters; pushes at the pen tip;
+cells on the planned upper layer), so the paper's own study is unaffected. The first three
+look at the cells on a replayed recording only (the paper's upper layer): a part that also
+plans its upper layer gets their tables and figures of the replayed cells, and the planned
+layer's own tables beside them (:func:`_planned_tables`).
 
 A study's table and its figures live together here (see :mod:`efb_pin.study`): they come
 from one selection of the part's evaluations and, for the alphabet, one set of paired
@@ -25,7 +29,7 @@ from . import plots
 from .plots import FONT, INK_RGB, REFERENCE_RGB
 from .spec import FAULT_DEFAULTS
 from .stats import paired_effect
-from .tasks import taught
+from .tasks import RecordTask, taught, upper_of
 
 __all__ = ["extra_figures", "extra_tables", "novelty_by_char"]
 
@@ -424,15 +428,113 @@ def _recovery_table(name: str, docs: list[dict]):
     return (f"{name}: recovery after a push", markdown_table(head, body), rows)
 
 
+# ----------------------------------------------------------------------------- planned upper layer
+
+_JOINTS = ("J1", "J2", "J4", "J5", "J6", "J7")  # the used joints, as upper_distance lists them
+
+
+def _planned_tables(name: str, docs: list[dict]) -> list:
+    """A part with cells on the planned upper layer: how far the planned layer lies from the
+    replayed recording of each character (stored in the planned cells' documents:
+    :func:`~efb_pin.study.tasks.upper_distance`), and the IoU without and with feedback on
+    each upper layer side by side, per network and content (pooled over the characters
+    when there are several, then per character). Only the paper's comparison (without
+    feedback; with it, previous reading, gain 1) on the network's own timing is shown."""
+    planned = [d for d in docs if upper_of(d) == "planned"]
+    if not planned:
+        return []
+    tables = [_distance_table(name, planned)]
+    plain = [d for d in docs if _plain(d["run"])]
+    chars = plots.ordered(d["character"] for d in plain)
+    if len(chars) > 1:
+        tables.append(_side_by_side(name, plain, None))
+    tables.append(_side_by_side(name, plain, chars))
+    return tables
+
+
+def _distance_table(name: str, planned: list[dict]):
+    chars = plots.ordered(d["character"] for d in planned)
+    head = ["char", "planned [s]", "recording [s]", "joint RMS distance [rad]",
+            "largest joint's [rad]"]
+    body, rms = [], []
+    csv_rows = [["character", "reference_recording", "planned_s", "recording_s", "joint_rms_rad",
+                 *(f"joint_rms_{j}_rad" for j in _JOINTS)]]
+    ref = set()
+    for c in chars:
+        p = next(d["planned"] for d in planned if d["character"] == c)
+        ref.add(p["reference_recording"])
+        by = p["joint_rms_by_joint_rad"]
+        k = int(np.argmax(by))
+        body.append([c, f"{p['planned_seconds']:.2f}", f"{p['recording_seconds']:.2f}",
+                     f"{p['joint_rms_rad']:.4f}", f"{by[k]:.4f} ({_JOINTS[k]})"])
+        rms.append(p["joint_rms_rad"])
+        csv_rows.append([c, p["reference_recording"], p["planned_seconds"],
+                         p["recording_seconds"], p["joint_rms_rad"], *by])
+    if len(chars) > 1:
+        body.append(["**mean**", "", "", f"**{np.mean(rms):.4f}**", ""])
+    which = ", ".join(f"#{r}" for r in sorted(ref))
+    return (f"{name}: the planned upper layer against the replayed recording {which} of each "
+            f"character: RMS of the six used joints' angle difference over a common "
+            f"normalised time", markdown_table(head, body), csv_rows)
+
+
+def _side_by_side(name: str, plain: list[dict], chars: list[str] | None):
+    """IoU (2 and 4 mm) without → with feedback on the replayed and on the planned upper
+    layer, one row per (network, content[, timing][, teaching set]) and, with ``chars``,
+    per character of them (``None``: pooled over every character)."""
+
+    def group(d):
+        t = d["training"]
+        return (t["network"], t["content"], t["timing"], taught(t))
+
+    groups = plots.ordered(group(d) for d in plain)
+    groups.sort(key=lambda g: {"mlp": 0, "lstm": 1}.get(g[0], 9))  # stable: the study's order
+    vary_timing = len({g[2] for g in groups}) > 1
+    vary_taught = len({g[3] for g in groups}) > 1
+    head = ["network", "upper content"] + (["trained on"] if vary_timing else []) + (
+        ["taught"] if vary_taught else []) + (["char"] if chars else [])
+    cols = [(m, u) for m in ("iou_2mm", "iou_4mm") for u in ("replayed", "planned")]
+    head += [f"{'IoU 2 mm' if m == 'iou_2mm' else 'IoU 4 mm'} {u}: w/o → w/" for m, u in cols]
+    csv_rows = [["network", "content", "train_timing", "taught", "character"]
+                + [f"{m}_{u}_{'with' if fb else 'without'}" for m, u in cols
+                   for fb in (False, True)]]
+    body = []
+    for g in groups:
+        for c in (chars or [None]):
+            sel = [d for d in plain if group(d) == g and (c is None or d["character"] == c)]
+            if not sel:
+                continue
+            line = [g[0], f"[{g[1].replace(',', ', ')}]"] + ([g[2]] if vary_timing else []) + (
+                [g[3]] if vary_taught else []) + ([c] if chars else [])
+            crow = [*g[:2], g[2], g[3], "all" if c is None else c]
+            for m, u in cols:
+                v = [_mean([d for d in sel if upper_of(d) == u and _is_run(d["run"], fb)], m)
+                     for fb in (False, True)]
+                line.append(" → ".join("—" if x is None else f"{x:.3f}" for x in v))
+                crow += v
+            body.append(line)
+            csv_rows.append(crow)
+    what = ("per character" if chars else
+            "pooled over the characters")
+    return (f"{name}: IoU without → with feedback on the replayed and on the planned upper "
+            f"layer, {what} (mean over seeds, recordings and trials)",
+            markdown_table(head, body), csv_rows)
+
+
 # ----------------------------------------------------------------------------- entry
+
+
+def _replayed(docs: list[dict]) -> list[dict]:
+    return [d for d in docs if upper_of(d) == "replayed"]
 
 
 def extra_tables(name: str, docs: list[dict], novelty_of: dict) -> list:
     """The tables a beyond-the-paper part adds, from its evaluations (and, for an alphabet,
     the novelty of each character, stored with the part's results)."""
-    tables = _alphabet(name, docs, None, novelty_of)[0]
-    r = _recovery_table(name, docs)
-    return tables + ([r] if r else [])
+    replayed = _replayed(docs)
+    tables = _alphabet(name, replayed, None, novelty_of)[0]
+    r = _recovery_table(name, replayed)
+    return tables + ([r] if r else []) + _planned_tables(name, docs)
 
 
 def extra_figures(parts: dict[str, list[dict]], store: Path, fig_dir: Path,
@@ -440,6 +542,7 @@ def extra_figures(parts: dict[str, list[dict]], store: Path, fig_dir: Path,
     """The figures the beyond-the-paper studies add (PNG paths; SVG beside them)."""
     figures = []
     for name, docs in parts.items():
+        docs = _replayed(docs)
         built: list[tuple[str, Any, dict]] = []
         g = _gain_sweep(name, docs)
         if g:
@@ -463,6 +566,8 @@ def novelty_by_char(plan) -> dict:
     from ..learning.checkpoint import load_lower_layer
 
     for name, evs in plan.parts.items():
+        # of the recordings: the planned layer's novelty is not the alphabet table's
+        evs = [ev for ev in evs if isinstance(ev.record, RecordTask)]
         chars = plots.ordered(ev.record.char for ev in evs)
         if len(chars) < 10 or not evs:
             continue

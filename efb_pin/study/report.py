@@ -30,7 +30,7 @@ from ..evaluation.metrics import markdown_table
 from .spec import FAULT_DEFAULTS, run_label
 from .beyond import extra_tables
 from .stats import paired_effect, pooled
-from .tasks import taught
+from .tasks import taught, upper_of
 
 __all__ = ["cell_rows", "tables_from_results", "write_study_outputs"]
 
@@ -49,7 +49,7 @@ def _run_label(run: dict) -> str:
 
 def _row_key(doc: dict) -> tuple:
     t = doc["training"]
-    return (t["network"], t["content"], t["timing"], doc["character"], taught(t))
+    return (t["network"], t["content"], t["timing"], doc["character"], taught(t), upper_of(doc))
 
 
 def _fmt(v, fmt: str) -> str:
@@ -70,10 +70,10 @@ def _iou_method(docs: list[dict]) -> str:
 
 
 def cell_rows(docs: list[dict]) -> list[dict]:
-    """One row per (network, content, training timing, character, teaching set, run
-    variant): pooled
-    metrics over every seed, recording and trial, and the paired effect against the
-    without-feedback run of the same row and run timing (when there is one)."""
+    """One row per (network, content, training timing, character, teaching set, upper-layer
+    source, run variant): pooled metrics over every seed, recording and trial, and the
+    paired effect against the without-feedback run of the same row (so of the same upper
+    source) and run timing (when there is one)."""
     groups: dict = defaultdict(list)
     for d in docs:
         groups[(_row_key(d), json.dumps(d["run"], sort_keys=True))].append(d)
@@ -81,7 +81,7 @@ def cell_rows(docs: list[dict]) -> list[dict]:
     for (rk, run_s), ds in groups.items():
         run = json.loads(run_s)
         row = {"network": rk[0], "content": rk[1], "train_timing": rk[2], "character": rk[3],
-               "taught": rk[4], "run": run, "label": _run_label(run),
+               "taught": rk[4], "upper": rk[5], "run": run, "label": _run_label(run),
                "seeds": sorted({d["training"]["seed"] for d in ds}),
                "recordings": sorted({d["recording"] for d in ds}),
                "epochs": sorted({d["training"]["epochs"] for d in ds}),
@@ -119,25 +119,39 @@ def cell_rows(docs: list[dict]) -> list[dict]:
         first.setdefault(("u", d["training"]["content"]), len(first))
         first.setdefault(("t", d["training"]["timing"]), len(first))
         first.setdefault(("s", taught(d["training"])), len(first))
+        first.setdefault(("p", upper_of(d)), len(first))
         first.setdefault(("r", json.dumps(d["run"], sort_keys=True)), len(first))
     rows.sort(key=lambda r: (order.get(r["network"], 9), first[("u", r["content"])],
                              first[("t", r["train_timing"])], first[("s", r["taught"])],
-                             first[("c", r["character"])],
+                             first[("c", r["character"])], first[("p", r["upper"])],
                              first[("r", json.dumps(r["run"], sort_keys=True))]))
     return rows
 
 
 def part_tables(name: str, docs: list[dict]) -> list[tuple[str, str, list[list[str]]]]:
-    """``[(title, markdown, csv rows)]``: the metrics table and the paired-effect table."""
+    """``[(title, markdown, csv rows)]``: the metrics table and the paired-effect table.
+
+    A part with cells on the planned upper layer gets an ``upper layer`` column (planned /
+    replayed) in every table, and an ``upper`` field in every CSV row; a part without keeps
+    the tables it always had."""
     rows = cell_rows(docs)
     if not rows:
         return []
     vary_content = len({r["content"] for r in rows}) > 1
     vary_timing = len({r["train_timing"] for r in rows}) > 1
     vary_taught = len({r["taught"] for r in rows}) > 1
+    show_upper = any(r["upper"] != "replayed" for r in rows)
     head = ["network"] + (["upper content"] if vary_content else []) + (
         ["trained on"] if vary_timing else []) + (["taught"] if vary_taught else []) + [
-        "char", "feedback"]
+        "char"] + (["upper layer"] if show_upper else []) + ["feedback"]
+
+    def _csv(r: dict) -> list:  # a CSV row's lead fields
+        return [r["network"], r["content"], r["train_timing"], r["character"], r["taught"]] + (
+            [r["upper"]] if show_upper else []) + [r["label"]]
+
+    def _csv_head(*rest: str) -> list[str]:
+        return ["network", "content", "train_timing", "character", "taught"] + (
+            ["upper"] if show_upper else []) + ["run", *rest]
 
     raster = any(r["iou_method"] != "geometry" for r in rows)
 
@@ -147,17 +161,15 @@ def part_tables(name: str, docs: list[dict]) -> list[tuple[str, str, list[list[s
         mark = " †" if r["iou_method"] != "geometry" else ""
         return [r["network"] + mark] + ([f"[{r['content'].replace(',', ', ')}]"] if vary_content else []) + (
             [r["train_timing"]] if vary_timing else []) + ([r["taught"]] if vary_taught else []) + [
-            r["character"], r["label"]]
-    body, csv_rows = [], [["network", "content", "train_timing", "character", "taught", "run",
-                           "metric", "mean", "std", "n", "n_diverged"]]
+            r["character"]] + ([r["upper"]] if show_upper else []) + [r["label"]]
+    body, csv_rows = [], [_csv_head("metric", "mean", "std", "n", "n_diverged")]
     for r in rows:
         lead = _lead(r)
         cells = []
         for m, _, fmt in _METRICS:
             p = r[m]
             cells.append("—" if p["mean"] is None else f"{fmt.format(p['mean'])} ± {fmt.format(p['std'])}")
-            csv_rows.append([r["network"], r["content"], r["train_timing"], r["character"],
-                             r["taught"], r["label"], m, p["mean"], p["std"], p["n"], p["n_diverged"]])
+            csv_rows.append(_csv(r) + [m, p["mean"], p["std"], p["n"], p["n_diverged"]])
         n = r["iou_2mm"]["n"]
         div = r["iou_2mm"]["n_diverged"]
         trials = f"{len(r['seeds'])}×{len(r['recordings'])}×{n // max(1, len(r['seeds']) * len(r['recordings']))}"
@@ -166,8 +178,7 @@ def part_tables(name: str, docs: list[dict]) -> list[tuple[str, str, list[list[s
     tables = [(f"{name}: mean ± std over seeds × recordings × trials",
                markdown_table(head + [m[1] for m in _METRICS] + ["seeds×rec×trials"], body) + note,
                csv_rows)]
-    eff_rows, eff_csv = [], [["network", "content", "train_timing", "character", "taught", "run", "metric",
-                              "mean_diff", "ci_lo", "ci_hi", "helped", "pairs"]]
+    eff_rows, eff_csv = [], [_csv_head("metric", "mean_diff", "ci_lo", "ci_hi", "helped", "pairs")]
     for r in rows:
         if "effect" not in r:
             continue
@@ -181,23 +192,20 @@ def part_tables(name: str, docs: list[dict]) -> list[tuple[str, str, list[list[s
                 cells += [f"{fmt.format(e['mean'])} [{fmt.format(e['ci95'][0])}, {fmt.format(e['ci95'][1])}]",
                           f"{e['helped']} of {e['pairs']}"]
         for m, e in r["effect"].items():
-            eff_csv.append([r["network"], r["content"], r["train_timing"], r["character"], r["taught"], r["label"],
-                            m, e["mean"], e["ci95"][0], e["ci95"][1], e["helped"], e["pairs"]])
+            eff_csv.append(_csv(r) + [m, e["mean"], e["ci95"][0], e["ci95"][1], e["helped"], e["pairs"]])
         eff_rows.append(lead + cells)
     if eff_rows:
         eh = head + ["ΔIoU 2 mm [95 % CI]", "IoU helped", "Δangular MSE [95 % CI]", "angle helped"]
         tables.append((f"{name}: feedback effect (with − without, paired), cluster-bootstrap 95 % CI",
                        markdown_table(eh, eff_rows) + note, eff_csv))
-    loop_rows, loop_csv = [], [["network", "content", "train_timing", "character", "taught", "run",
-                                "share_above_20hz", "lag1_autocorr", "rms_z"]]
+    loop_rows, loop_csv = [], [_csv_head("share_above_20hz", "lag1_autocorr", "rms_z")]
     for r in rows:
         if not r["run"]["feedback"] or r.get("loop") is None:
             continue
         lp = r["loop"]
         lead = _lead(r)
         loop_rows.append(lead + [f"{lp['share']:.3f}", f"{lp['lag1']:+.2f}", f"{lp['rms']:.3f}"])
-        loop_csv.append([r["network"], r["content"], r["train_timing"], r["character"], r["taught"], r["label"],
-                         lp["share"], lp["lag1"], lp["rms"]])
+        loop_csv.append(_csv(r) + [lp["share"], lp["lag1"], lp["rms"]])
     if loop_rows:
         lh = head + ["power above 20 Hz", "lag-1 autocorr.", "rms [z]"]
         tables.append((f"{name}: the feedback loop — the correction's spectrum (mean over trials)",
@@ -315,7 +323,10 @@ def write_study_outputs(out: Path, plan, docs: dict, timings: dict, missing=()) 
     from .figures import write_figures
     from .html import write_report_html
 
-    figures = [p for p in write_figures(fig_dir, parts, cache_dir()) if p.suffix == ".png"]
+    # the paper's figures show the replayed cells of a part that also has planned ones (its
+    # own table, beyond.py's, sets the two side by side)
+    replayed = {n: [d for d in ds if upper_of(d) == "replayed"] or ds for n, ds in parts.items()}
+    figures = [p for p in write_figures(fig_dir, replayed, cache_dir()) if p.suffix == ".png"]
     from .beyond import extra_figures
 
     figures += extra_figures(parts, cache_dir(), fig_dir, novelty)

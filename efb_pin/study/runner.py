@@ -31,7 +31,7 @@ from pathlib import Path
 from .._stop import check_stop, stop_pending
 from ..errors import InvalidInput, check_choice
 from .spec import StudySpec
-from .tasks import CollectTask, EvalTask, RecordTask, TrainTask
+from .tasks import CollectTask, EvalTask, PlannedUpperTask, RecordTask, TrainTask
 
 __all__ = ["EXECUTORS", "Plan", "expand", "run"]
 
@@ -57,9 +57,14 @@ class Plan:
     trains: list[TrainTask] = field(default_factory=list)
     evals: list[EvalTask] = field(default_factory=list)
     parts: dict[str, list[EvalTask]] = field(default_factory=dict)
+    planned: list[PlannedUpperTask] = field(default_factory=list)  # the parts' planned layers
+
+    def data_tasks(self) -> list:
+        """What the trainings and evaluations read: collections, recordings, planned layers."""
+        return [*self.collects, *self.records, *self.planned]
 
     def all_tasks(self) -> list:
-        return [*self.collects, *self.records, *self.trains, *self.evals]
+        return [*self.data_tasks(), *self.trains, *self.evals]
 
 
 def expand(spec: StudySpec) -> Plan:
@@ -92,9 +97,18 @@ def expand(spec: StudySpec) -> Plan:
                                                             spec.epochs, spec.train_threads,
                                                             spec.n_val))
                             for char in part.characters:
-                                for r in range(n_rec):
-                                    rec = add(plan.records, RecordTask(
-                                        char, spec.collection_seed, UPPER_INDEX + r))
+                                uppers = []  # the character's upper layers, in the part's order
+                                for source in part.uppers:
+                                    if source == "replayed":
+                                        uppers += [add(plan.records, RecordTask(
+                                            char, spec.collection_seed, UPPER_INDEX + r))
+                                            for r in range(n_rec)]
+                                    else:  # one planned layer, and the recording it is
+                                        # measured against (its document holds the distance)
+                                        pl = PlannedUpperTask(char, spec.collection_seed)
+                                        add(plan.records, pl.reference)
+                                        uppers.append(add(plan.planned, pl))
+                                for rec in uppers:
                                     for run in part.runs:
                                         cells.append(add(plan.evals, EvalTask(
                                             tr, rec, run, spec.part_trials(part))))
@@ -144,7 +158,7 @@ def estimate(task, rates: dict) -> float:
     """Estimated seconds of one task (from measured rates where the store has them)."""
     if isinstance(task, CollectTask):
         return rates["collect_per_demo"] * task.n_demos
-    if isinstance(task, RecordTask):
+    if isinstance(task, (RecordTask, PlannedUpperTask)):  # a plan's IK: about a recording's
         return rates["collect_per_demo"]
     if isinstance(task, TrainTask):
         return rates[f"train_{task.network}_per_epoch"] * task.epochs
@@ -469,7 +483,7 @@ def _run_local(plan: Plan, store: str, workers: int, progress: bool, train: bool
                 if not until_empty and done:
                     return
 
-        for t in [*plan.collects, *plan.records]:
+        for t in plan.data_tasks():
             if not t.done():
                 submit(t)
         drain(True)
@@ -588,7 +602,7 @@ def _run_ray(plan: Plan, store: str, workers: int, address: str | None, progress
         one = ray.remote(num_cpus=1)(_do)
         trainer = ray.remote(num_cpus=plan.spec.train_threads)(_do)
         refs: dict = {}
-        data_refs = [one.remote(t, store) for t in [*plan.collects, *plan.records] if not t.done()]
+        data_refs = [one.remote(t, store) for t in plan.data_tasks() if not t.done()]
         train_ref = {}
         for t in plan.trains:
             if not t.done() and train:

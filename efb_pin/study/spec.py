@@ -4,7 +4,9 @@ A :class:`StudySpec` holds the shared data settings (the training character, how
 demonstrations, the collection seed, recordings per character) and a list of
 :class:`Part`\\ s. Each part is a full product: networks × upper contents × training timings ×
 teaching sets × training seeds (the trainings), × characters × recordings × run variants (the cells), each
-run ``trials`` times. Parts share whatever tasks they have in common (a training used by the
+run ``trials`` times. A part with ``uppers = ["replayed", "planned"]`` adds, per character, one
+cell set on the upper layer planned from its glyph (one planned layer, whatever
+``recordings`` says). Parts share whatever tasks they have in common (a training used by the
 main table and by an ablation is trained once).
 
 TOML layout (every key optional except the parts' names; defaults are the paper's)::
@@ -29,6 +31,11 @@ TOML layout (every key optional except the parts' names; defaults are the paper'
     characters = ["A", "4", "B"]
     train_sets = [["A"], ["A", "O", "L"]]  # optional teaching sets (default: [[train_char]]);
                             # n_demos of each character, the last n_val of each validate
+    uppers = ["replayed", "planned"]  # optional upper-layer sources (default: ["replayed"]):
+                            # "replayed", the recordings 100, 101, ... of each character;
+                            # "planned", ONE upper layer planned from its glyph
+                            # (hierarchy.planned_upper: no recording variation, so
+                            # `recordings` does not apply to it: its cells pair over seeds)
     [[part.run]]            # run variants; feedback = false is the conventional model
     feedback = false
     [[part.run]]
@@ -67,10 +74,15 @@ from ..learning.dataset import UPPER_CONTENTS
 from ..learning.models import MODEL_KINDS
 from ..run_settings import READINGS, TIMINGS, FeedbackLaw, RunSettings, get_timing
 
-__all__ = ["FAULT_DEFAULTS", "PRESETS", "Part", "RunVariant", "StudySpec", "fault_labels",
-           "load_spec", "run_label"]
+__all__ = ["FAULT_DEFAULTS", "PRESETS", "UPPER_SOURCES", "Part", "RunVariant", "StudySpec",
+           "fault_labels", "load_spec", "run_label"]
 
 PRECISIONS = ("float32",)
+
+#: Where a cell's upper layer comes from: ``"replayed"``, a bilateral recording of the
+#: character (the paper's; indices 100, 101, ...), or ``"planned"``, the one upper layer
+#: planned from the character's glyph (:func:`~efb_pin.hierarchy.planned_upper.planned_demonstration`).
+UPPER_SOURCES = ("replayed", "planned")
 
 
 #: The most demonstrations of a character a study collects to teach it: the upper-layer
@@ -244,6 +256,7 @@ class Part:
     recordings: int | None = None  # None: the study's
     trials: int | None = None  # None: the study's
     train_sets: tuple[tuple[str, ...], ...] | None = None  # None: the study's train_char only
+    uppers: tuple[str, ...] = ("replayed",)  # UPPER_SOURCES; "planned" adds one per character
 
     def __post_init__(self):
         if not isinstance(self.name, str) or not self.name.isidentifier():
@@ -275,6 +288,13 @@ class Part:
             if len(set(sets)) != len(sets):
                 raise InvalidInput(f"part {self.name!r}: train_sets lists a teaching set twice")
             object.__setattr__(self, "train_sets", sets)
+        object.__setattr__(self, "uppers", _list(f"part {self.name!r} uppers", self.uppers,
+                                                 UPPER_SOURCES))
+
+    def upper_references(self, recordings: int) -> int:
+        """Upper layers per character: ``recordings`` replayed ones (when the part replays)
+        and one planned one (when it plans)."""
+        return (recordings if "replayed" in self.uppers else 0) + ("planned" in self.uppers)
 
     def teaching_sets(self, default: str) -> tuple[tuple[str, ...], ...]:
         """The part's teaching sets: ``train_sets``, or the study's one ``train_char``."""
@@ -289,6 +309,10 @@ class Part:
             d.pop("train_sets")
         else:
             d["train_sets"] = [list(s) for s in self.train_sets]
+        if self.uppers == ("replayed",):  # likewise without the planned upper layer
+            d.pop("uppers")
+        else:
+            d["uppers"] = list(self.uppers)
         return d
 
 
@@ -349,8 +373,8 @@ class StudySpec:
             n = (len(p.networks) * len(p.contents) * len(p.train_timings)
                  * len(p.teaching_sets(self.train_char)) * len(p.seeds))
             trainings += n
-            trials += (n * len(p.characters) * self.part_recordings(p) * len(p.runs)
-                       * self.part_trials(p))
+            trials += (n * len(p.characters) * p.upper_references(self.part_recordings(p))
+                       * len(p.runs) * self.part_trials(p))
         if trainings > MAX_STUDY_TRAININGS:
             raise InvalidInput(
                 f"study {self.name!r} asks for {trainings} trainings (networks x contents x "
@@ -360,7 +384,7 @@ class StudySpec:
         if trials > MAX_STUDY_TRIALS:
             raise InvalidInput(
                 f"study {self.name!r} asks for {trials} autonomous trials (trainings x characters "
-                f"x recordings x runs x trials, summed over its parts); at most "
+                f"x upper layers x runs x trials, summed over its parts); at most "
                 f"{MAX_STUDY_TRIALS} are accepted (12 days of one core)"
             )
 

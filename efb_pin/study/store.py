@@ -1,10 +1,10 @@
-"""The study's content-addressed store: demonstrations, upper-layer recordings and trained
-lower layers, each computed once and found again by its key.
+"""The study's content-addressed store: demonstrations, upper-layer recordings, planned upper
+layers and trained lower layers, each computed once and found again by its key.
 
 The store is the user's cache folder (``$EFB_PIN_CACHE``, else ``$XDG_CACHE_HOME/efb_pin``,
-else ``~/.cache/efb_pin``). Demonstration and recording files are keyed by a hash of
-everything that changes them: the package version, the source code of the modules that
-produce them, the presets and the seeds; trained lower layers by their data's hash, their
+else ``~/.cache/efb_pin``). Demonstration, recording and planned-layer files are keyed by a
+hash of everything that changes them: the package version, the source code of the modules
+that produce them, the presets and the seeds (a planned layer has none); trained lower layers by their data's hash, their
 settings and the training algorithm's version (:func:`training_key`). What the store reads
 is checked (a file against the SHA-256 written beside it, a checkpoint against its own run
 identity); a damaged entry is computed again with a
@@ -31,6 +31,9 @@ UPPER_INDEX = 100
 
 _PRODUCERS = ("operator", "collect.py", "recording.py", "dynamics", "control", "episode.py",
               "presets.py", "state.py")
+#: What makes a planned upper layer: the recordings' producers (the plan, the setup, the
+#: metadata and the file format are theirs) and the planner.
+_PLANNED_PRODUCERS = (*_PRODUCERS, "hierarchy/planned_upper.py")
 
 
 def cache_dir() -> Path:
@@ -92,6 +95,14 @@ def upper_recording_path(
     char = check_char(char)
     key = _key("upper", char, seed, index, _setup_repr(setup), _source_hash(_PRODUCERS))
     return cache_dir() / f"upper_{char}_{index}_{key}.h5"
+
+
+def planned_upper_path(char: str, setup: CollectionSetup = CollectionSetup()) -> Path:
+    """Where :func:`planned_upper` stores its file: keyed by the character, the setup and
+    the source of the modules that make it (no seed or index: a planned layer draws nothing)."""
+    char = check_char(char)
+    key = _key("planned", char, _setup_repr(setup), _source_hash(_PLANNED_PRODUCERS))
+    return cache_dir() / f"planned_{char}_{key}.h5"
 
 
 def damaged(entry: Path, why: str) -> None:
@@ -168,6 +179,23 @@ def upper_recording(
         if demos is not None:
             return demos[0]
     demo = record_demonstration(char, seed, index, setup)
+    _save_checked(path, [demo])
+    return demo
+
+
+def planned_upper(char: str, setup: CollectionSetup = CollectionSetup()) -> Demonstration:
+    """The upper layer of ``char`` planned from its glyph, with the nominal writing plan (no
+    person's variation; :func:`~efb_pin.hierarchy.planned_upper.planned_demonstration`),
+    from the cache if there and intact (:func:`_load_checked`), else planned (again)."""
+    from ..hierarchy.planned_upper import planned_demonstration  # pinocchio: on first use
+
+    char = check_char(char)
+    path = planned_upper_path(char, setup)
+    if path.exists():
+        demos = _load_checked(path)
+        if demos is not None:
+            return demos[0]
+    demo = planned_demonstration(char, setup)
     _save_checked(path, [demo])
     return demo
 

@@ -6,15 +6,26 @@ there, and a ``done()`` that says whether it is there. Outputs:
 
 * :class:`CollectTask` — the training demonstrations of a character (HDF5).
 * :class:`RecordTask` — one upper-layer recording (a bilateral demonstration, index ≥ 100).
+* :class:`PlannedUpperTask` — the upper layer of a character planned from its glyph (one per
+  character: it has no recording variation).
 * :class:`TrainTask` — a trained lower layer (run folder), keyed by the data's hash, the
   settings, the thread count and the training algorithm's version.
 * :class:`EvalTask` — one (training, character, recording, run variant) cell-part: ``trials``
   autonomous trials, stored as ``eval/<key>.json`` (per-trial metrics and every setting) and
-  ``eval/<key>.npz`` (the traces of the first trial, for the figures).
+  ``eval/<key>.npz`` (the traces of the first trial, for the figures). Its upper layer is a
+  recording (a :class:`RecordTask`) or the planned layer (a :class:`PlannedUpperTask`).
 
 Evaluation keys hash the training key, the recording's data hash, the run settings, the trial
 seeds, the metrics' version and :data:`~efb_pin.hierarchy.runtime.RUNTIME_VERSION` (pinned by
 ``tests/test_golden.py``), not source paths: code can move without re-running the study.
+
+An evaluation on the planned upper layer is the same document with three more fields:
+``"upper": "planned"``, ``"recording": "planned"`` (in place of a recording index: there is
+one planned layer per character, so its cells pair over training seeds only) and
+``"planned"``, how far the planned layer lies from the replayed recording
+:data:`~efb_pin.study.store.UPPER_INDEX` of the same character (:func:`upper_distance`),
+so that the planned-vs-replayed table is made from the results JSON alone. Its key also
+holds that recording's data hash. Evaluations on a recording keep their documents and keys.
 """
 
 from __future__ import annotations
@@ -31,8 +42,8 @@ from .._io import write_bytes_atomic, write_text_atomic
 from .._version import machine_info
 from .spec import RunVariant
 
-__all__ = ["TRIAL_SEED", "CollectTask", "EvalTask", "RecordTask", "TrainTask", "eval_key",
-           "taught"]
+__all__ = ["TRIAL_SEED", "CollectTask", "EvalTask", "PlannedUpperTask", "RecordTask", "TrainTask",
+           "eval_key", "taught", "upper_distance", "upper_of"]
 
 TRIAL_SEED = 1000
 """Trial i of every cell uses seed TRIAL_SEED + i: without and with feedback are paired."""
@@ -50,6 +61,12 @@ def taught(training: dict) -> str:
         return "+".join(map(str, training["taught"]))
     data = training.get("data")  # one: its collect task
     return str(data.get("char", "")) if isinstance(data, dict) else ""
+
+
+def upper_of(doc: dict) -> str:
+    """The upper-layer source of a stored evaluation: ``"planned"``, or ``"replayed"`` (a
+    recording: a document without the field, as every one made before the planned layer)."""
+    return str(doc.get("upper", "replayed"))
 
 
 _MEMO: dict = {}  # store path -> loaded demonstrations / recording, per process
@@ -109,6 +126,82 @@ class RecordTask:
         if path not in _MEMO:
             _MEMO[path] = store.upper_recording(self.char, self.seed, index=self.index)
         return _MEMO[path]
+
+
+@dataclass(frozen=True)
+class PlannedUpperTask:
+    """The upper layer of ``char`` planned from its glyph (:func:`~.store.planned_upper`).
+
+    ``seed`` is the study's collection seed: it names the recording the planned layer is
+    compared with (:attr:`reference`), not the layer, which draws nothing (its store key
+    holds the character, the setup and its producers' source, no seed)."""
+
+    char: str
+    seed: int
+
+    @property
+    def label(self) -> str:
+        return f"plan {self.char}"
+
+    @property
+    def reference(self) -> RecordTask:
+        """The replayed recording the planned layer is measured against
+        (:func:`upper_distance`): index :data:`~.store.UPPER_INDEX` of the same character."""
+        from .store import UPPER_INDEX
+
+        return RecordTask(self.char, self.seed, UPPER_INDEX)
+
+    def done(self) -> bool:
+        from . import store
+
+        return store.planned_upper_path(self.char).exists()
+
+    def run(self):
+        from . import store
+
+        path = str(store.planned_upper_path(self.char))
+        if path not in _MEMO:
+            _MEMO[path] = store.planned_upper(self.char)
+        return _MEMO[path]
+
+
+def upper_distance(planned, recorded) -> dict:
+    """How far a planned upper layer lies from a recording, in joint space.
+
+    The two take different times (the plan is the nominal one; the recording's person wrote
+    at 0.85-1.15 × its speed), so each is resampled, by linear interpolation of its joint
+    angles, onto one normalised time s = t / T ∈ [0, 1] of max(T_planned, T_recorded)
+    samples: sample k of either is the same fraction of its writing. The distance is then
+    the RMS over those samples of the angle difference of the six used joints (J1 J2 J4 J5
+    J6 J7, :data:`~efb_pin.state.USED_JOINTS`), over all six and per joint. The settle, dwell
+    and pen-up times of a plan do not scale with its speed, so normalised time aligns the
+    strokes only to within about (speed − 1) × their share of the time; what remains is
+    mostly that, and the recording's size, slant and offset.
+
+    Args:
+        planned, recorded: :class:`~efb_pin.recording.Demonstration`\ s (their follower's
+            ``theta`` [rad], (T, 7)).
+    Returns:
+        ``{"joint_rms_rad", "joint_rms_by_joint_rad" (six, J1 J2 J4 J5 J6 J7),
+        "planned_seconds", "recording_seconds", "alignment": "normalised time"}``.
+    """
+    from ..state import USED_JOINTS
+
+    a = np.asarray(planned.follower.theta, dtype=float)[:, list(USED_JOINTS)]
+    b = np.asarray(recorded.follower.theta, dtype=float)[:, list(USED_JOINTS)]
+    n = max(len(a), len(b))
+    s = np.linspace(0.0, 1.0, n)
+
+    def on_s(x):  # (T, 6) -> (n, 6) at the common normalised times
+        return np.stack([np.interp(s, np.linspace(0.0, 1.0, len(x)), x[:, j])
+                         for j in range(x.shape[1])], axis=1)
+
+    d = on_s(a) - on_s(b)
+    return {"joint_rms_rad": float(np.sqrt(np.mean(d**2))),
+            "joint_rms_by_joint_rad": [float(v) for v in np.sqrt(np.mean(d**2, axis=0))],
+            "planned_seconds": float(len(a) * planned.dt),
+            "recording_seconds": float(len(b) * recorded.dt),
+            "alignment": "normalised time"}
 
 
 @dataclass(frozen=True)
@@ -234,16 +327,24 @@ class TrainTask:
         return float(recipe.epochs * (6 * params * n_train * length + 2 * params * n_val * length))
 
 
-def eval_key(train_key: str, recording_hash: str, run: RunVariant, trials: int) -> str:
+def eval_key(train_key: str, recording_hash: str, run: RunVariant, trials: int,
+             reference_hash: str | None = None) -> str:
     """The store key of ``trials`` trials of run variant ``run`` of the training keyed
     ``train_key`` on the recording of data hash ``recording_hash``
     (:func:`~efb_pin.learning.dataset.data_hash`): 16 hex digits of the SHA-256 of those,
     the variant's dict (:meth:`~efb_pin.study.spec.RunVariant.to_dict`), the trial seeds,
-    the document's version and the runtime's."""
+    the document's version and the runtime's.
+
+    On a planned upper layer, ``recording_hash`` is the planned layer's data hash and
+    ``reference_hash`` that of the recording its document measures it against (the document
+    depends on both); ``None`` (a recording) leaves the key what it always was."""
     from ..hierarchy.runtime import RUNTIME_VERSION
 
-    return _hash("eval", EVAL_VERSION, train_key, recording_hash, run.to_dict(), trials,
-                 TRIAL_SEED, RUNTIME_VERSION)
+    items = ["eval", EVAL_VERSION, train_key, recording_hash, run.to_dict(), trials,
+             TRIAL_SEED, RUNTIME_VERSION]
+    if reference_hash is not None:
+        items.append(["planned, against", reference_hash])
+    return _hash(*items)
 
 
 def _stored_eval(js: Path) -> dict | None:
@@ -267,19 +368,27 @@ def _stored_eval(js: Path) -> dict | None:
 
 @dataclass(frozen=True)
 class EvalTask:
-    """``trials`` autonomous trials of a trained lower layer writing one recording."""
+    """``trials`` autonomous trials of a trained lower layer writing one upper layer:
+    ``record`` is a recording (:class:`RecordTask`) or the planned layer
+    (:class:`PlannedUpperTask`)."""
 
     train: TrainTask
-    record: RecordTask
+    record: RecordTask | PlannedUpperTask
     run: RunVariant
     trials: int
+
+    @property
+    def planned(self) -> bool:
+        """Whether the upper layer is the planned one."""
+        return isinstance(self.record, PlannedUpperTask)
 
     @property
     def label(self) -> str:
         t = self.train
         on = f" on {'+'.join(t.taught)}" if len(t.data) > 1 else ""
+        upper = " planned" if self.planned else f"#{self.record.index}"
         return (f"run {t.network}[{t.content}] {t.timing} s{t.seed}{on} {self.record.char}"
-                f"#{self.record.index} {self.run.label}")
+                f"{upper} {self.run.label}")
 
     def key(self) -> str:
         from ..learning.dataset import data_hash
@@ -287,7 +396,9 @@ class EvalTask:
         memo = ("eval", self)
         if memo not in _MEMO:
             rec = self.record.run()
-            _MEMO[memo] = eval_key(self.train.key(), data_hash([rec]), self.run, self.trials)
+            ref = data_hash([self.record.reference.run()]) if self.planned else None
+            _MEMO[memo] = eval_key(self.train.key(), data_hash([rec]), self.run, self.trials,
+                                   reference_hash=ref)
         return _MEMO[memo]
 
     def paths(self) -> tuple[Path, Path]:
@@ -299,6 +410,8 @@ class EvalTask:
 
     def done(self) -> bool:
         if not (self.train.done() and self.record.done()):
+            return False
+        if self.planned and not self.record.reference.done():
             return False
         js, npz = self.paths()
         return js.exists() and npz.exists()
@@ -333,7 +446,10 @@ class EvalTask:
                          "best_epoch": lower.config.get("epoch"),
                          "val_loss": lower.config.get("val_loss")},
             "character": self.record.char,
-            "recording": self.record.index,
+            **({"upper": "planned", "recording": "planned",
+                "planned": {"reference_recording": self.record.reference.index,
+                            **upper_distance(rec, self.record.reference.run())}}
+               if self.planned else {"recording": self.record.index}),
             "run": self.run.to_dict(),
             "settings": settings.to_dict(),
             "timing": first.timing.to_dict(),
