@@ -24,6 +24,15 @@ Everything is measured in one run, on the 'A' data of ``efb_pin.study.demonstrat
   tensors, nothing else (float32);
 * the LSTM recipe for ``--lstm-epochs`` epochs in each precision, per epoch;
 * one autonomous trial (``run_autonomous``) of the float32 MLP on the 'A' upper recording;
+* N networks together against N alone (``--together N``, 3 by default, the seeds of one study
+  cell): the MLP (``--together-epochs`` epochs) and the LSTM (``--lstm-epochs``), each trained
+  N times alone (``train_lower_layer``, seeds 0..N-1) and once as N together
+  (``efb_pin.learning.batched.train_lower_layers``), on 1 and on 2 torch threads, alone and
+  together interleaved twice in the same run (the best of the two of each: a load that comes
+  and goes moves both alike), per network and epoch, and the speed-up alone / together;
+* the LSTM epoch's floor at the recipe's own shapes (``benchmarks/floor.py``,
+  ``lstm_epoch_floor``: its FLOPs at the matmul rates of its own products, 1 thread) and the
+  alone and together epochs over it;
 * with ``--iou``: the float32 recipe again with seeds 1 and 2 (the seed-to-seed spread), and
   the 'A' and '4' IoU (2 mm pen, mean of ``--trials`` trials, ``run_batch``) of every model:
   does bfloat16's IoU differ from its float32 twin (seed 0) by less than the float32 seeds'
@@ -66,11 +75,12 @@ from efb_pin.learning import (
     split_demonstrations,
     train_lower_layer,
 )
+from efb_pin.learning.batched import train_lower_layers
 from efb_pin.learning.train import bfloat16_supported
 
 sys.path.insert(0, str(Path(__file__).parent))
 from bench_demo import cpu_name  # noqa: E402
-from floor import mlp_epoch_floor  # noqa: E402
+from floor import lstm_epoch_floor, mlp_epoch_floor  # noqa: E402
 
 TARGET_SPEEDUP = 1.7
 TARGET_LOSS_REL = 0.03
@@ -136,6 +146,27 @@ def train(train_demos, val_demos, kind: str, epochs: int, precision: str, seed: 
     return res, time.perf_counter() - t0
 
 
+def together_vs_alone(train_demos, val_demos, kind: str, epochs: int, n: int, threads: int,
+                      rounds: int = 2) -> dict:
+    """Seconds per network and epoch of ``n`` networks (seeds 0..n-1) trained alone one after
+    another and trained together, on ``threads`` threads, interleaved ``rounds`` times (best
+    of each), and the speed-up alone / together. Nothing is written."""
+    recipe, seeds = Recipe(epochs=epochs), list(range(n))
+    alone, together = [], []
+    for _ in range(rounds):
+        t0 = time.perf_counter()
+        for seed in seeds:
+            train_lower_layer(train_demos, val_demos, kind, UPPER, recipe, seed=seed,
+                              progress=False, threads=threads)
+        alone.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        train_lower_layers(train_demos, val_demos, kind, UPPER, recipe, seeds, progress=False,
+                           threads=threads)
+        together.append(time.perf_counter() - t0)
+    a, t = min(alone) / (n * epochs), min(together) / (n * epochs)
+    return {"alone_s": round(a, 4), "together_s": round(t, 4), "speedup": round(a / t, 2)}
+
+
 def iou(lower, upper, trials: int) -> float:
     runs = run_batch(lower, upper, RunSettings(), list(range(trials)))
     return float(np.mean([trial_metrics(r, upper)["iou_2mm"] for r in runs]))
@@ -155,11 +186,17 @@ def main(argv=None) -> int:
     parser.add_argument("--iou", action="store_true",
                         help="also the seed-to-seed spread and the 'A' and '4' IoU")
     parser.add_argument("--trials", type=int, default=5, help="trials per IoU (with --iou)")
+    parser.add_argument("--together", type=int, default=3,
+                        help="networks trained together against alone (0: skip)")
+    parser.add_argument("--together-epochs", type=int, default=5,
+                        help="MLP epochs of the together/alone comparison")
     parser.add_argument("--store", action="store_true",
                         help="with --iou: the float32 models of seeds 0-2 from the study store")
     args = parser.parse_args(argv)
-    if min(args.epochs, args.lstm_epochs, args.trials) < 1:
-        parser.error("--epochs, --lstm-epochs and --trials must be >= 1")
+    if min(args.epochs, args.lstm_epochs, args.trials, args.together_epochs) < 1:
+        parser.error("--epochs, --lstm-epochs, --together-epochs and --trials must be >= 1")
+    if args.together < 0 or args.together == 1:
+        parser.error("--together must be 0 (skip) or >= 2")
     if args.threads is not None:
         if args.threads < 1:
             parser.error("--threads must be >= 1")
@@ -202,6 +239,12 @@ def main(argv=None) -> int:
         bare_wall, steps = bare_loop(n, length, d_in, d_out, Recipe(epochs=args.epochs))
         lstm = {p: train(train_demos, val_demos, "lstm", args.lstm_epochs, p, 0, out)[1] / args.lstm_epochs
                 for p in rates}
+        together = {}
+        if args.together:
+            together = {kind: {str(th): together_vs_alone(
+                train_demos, val_demos, kind, ep, args.together, th) for th in (1, 2)}
+                for kind, ep in (("mlp", args.together_epochs), ("lstm", args.lstm_epochs))}
+        lstm_floor = lstm_epoch_floor(make_model("lstm", d_in, d_out), tr, va, bs, 1)
         spread = {}
         if args.iou:
             spread = {s: train(train_demos, val_demos, "mlp", args.epochs, "float32", s, out)[0]
@@ -236,6 +279,19 @@ def main(argv=None) -> int:
     for p in rates:
         print(f"LSTM recipe, {p:8s} {lstm[p]:6.2f} s/epoch ({PAPER_EPOCHS} epochs ~ "
               f"{lstm[p] * PAPER_EPOCHS / 60:.0f} min)")
+    print(f"LSTM epoch floor at the recipe's own shapes (float32, 1 thread): "
+          f"{lstm_floor['flops'] / 1e9:.1f} GFLOP in {1000 * lstm_floor['seconds']:.0f} ms "
+          f"({lstm_floor['flops'] / lstm_floor['seconds'] / 1e9:.1f} GFLOP/s over its products)")
+    for kind, by_threads in together.items():
+        for th, r in by_threads.items():
+            over = ""
+            if kind == "lstm" and th == "1":
+                over = (f"; over the floor: alone {r['alone_s'] / lstm_floor['seconds']:.2f}, "
+                        f"together {r['together_s'] / lstm_floor['seconds']:.2f}")
+            print(f"{kind.upper():4s} {args.together} together vs alone, {th} thread(s): "
+                  f"{r['alone_s']:.3f} s alone, {r['together_s']:.3f} s together per network "
+                  f"and epoch, speed-up {r['speedup']:.2f}"
+                  f"{'' if r['speedup'] > 1 else ' (together is NOT faster)'}{over}")
     print(f"autonomous trial ('A', {len(upper_a)} steps = {sim:.2f} s simulated, float32 MLP) "
           f"{trial_wall:6.2f} s, real-time factor {sim / trial_wall:.2f} "
           f"({'diverged' if run.diverged else 'no divergence'})")
@@ -259,6 +315,12 @@ def main(argv=None) -> int:
            "bare_loop_s": round(bare_wall, 2),
            "lstm_s_per_epoch": {p: round(v, 2) for p, v in lstm.items()},
            "trial_rtf": round(sim / trial_wall, 2),
+           "lstm_floor_epoch_ms": round(1000 * lstm_floor["seconds"], 1),
+           "lstm_flops_epoch": lstm_floor["flops"],
+           "together": {"n": args.together, **together} if together else None,
+           "lstm_epoch_over_floor": None if not together else {
+               k: round(together["lstm"]["1"][f"{k}_s"] / lstm_floor["seconds"], 2)
+               for k in ("alone", "together")},
            "load_average": round(os.getloadavg()[0], 2)}
     if args.iou:
         lowers = {"float32 seed 0": lower32, "bfloat16 seed 0": mlp["bfloat16"][0].lower_layer()}

@@ -1,5 +1,5 @@
-"""The floor of a training: the matrix products of one epoch of the MLP recipe, each timed
-alone at the recipe's own shapes, on the same threads, in the same run.
+"""The floor of a training: the matrix products of one epoch of the MLP (or the LSTM) recipe,
+each timed alone at the recipe's own shapes, on the same threads, in the same run.
 
 Why this floor and not FLOPs over one matmul rate: the recipe's products are not all the
 square (rows, 200) x (200, 200) of the hidden layers. The first and last layers have 36-wide
@@ -96,5 +96,57 @@ def mlp_epoch_floor(net: nn.Module, train, val, batch: int, threads: int) -> dic
     n, length = train.inputs.shape[:2]
     nv, lv = val.inputs.shape[:2]
     prods = mlp_epoch_products(net, n, length, nv, lv, batch)
+    return {"seconds": time_products(prods, threads), "flops": products_flops(prods),
+            "products": len(prods)}
+
+
+def lstm_epoch_products(net: nn.Module, n_train: int, length: int, n_val: int, val_length: int,
+                        batch: int) -> list[tuple[str, tuple[int, int, int], int]]:
+    """The matrix products of one epoch of the LSTM recipe (``LSTMLowerLayer``: ``layers``
+    LSTM layers of ``hidden`` units, a Linear head), as :func:`mlp_epoch_products` gives them.
+
+    Per minibatch of ``b`` sequences of ``length`` steps and per layer: the input part of the
+    gates for every step at once (``(b·L, in) @ (in, 4H)``) and the recurrent part step by
+    step (``length`` products ``(b, H) @ (H, 4H)``); backward, the same two transposed
+    (``grad_x``: ``(b·L, 4H) @ (4H, in)`` for all but the first layer, ``length`` products
+    ``(b, 4H) @ (4H, H)``) and the weight gradients as two reductions over the ``b·L`` rows;
+    the head forward and backward like an MLP layer. Validation: the forward part over
+    ``n_val`` sequences of ``val_length`` steps. This is what oneDNN's fused LSTM and
+    ``efb_pin.learning.batched`` both compute; the cell's elementwise work is left out.
+    """
+    H, layers = net.hidden, net.layers
+    ins = [net.d_in] + [H] * (layers - 1)
+    sizes = [batch] * (n_train // batch) + ([n_train % batch] if n_train % batch else [])
+    out: dict[tuple[str, tuple[int, int, int]], int] = {}
+
+    def add(kind, shape, count=1):
+        out[(kind, shape)] = out.get((kind, shape), 0) + count
+
+    def forward(b, steps):
+        for fin in ins:
+            add("fwd", (b * steps, fin, 4 * H))
+            add("fwd", (b, H, 4 * H), steps)
+        add("fwd", (b * steps, H, net.d_out))
+
+    for b in sizes:
+        rows = b * length
+        forward(b, length)
+        add("grad_w", (net.d_out, rows, H))
+        add("grad_x", (rows, net.d_out, H))
+        for j, fin in enumerate(ins):
+            add("grad_x", (b, 4 * H, H), length)
+            add("grad_w", (4 * H, rows, fin))
+            add("grad_w", (4 * H, rows, H))
+            if j > 0:
+                add("grad_x", (rows, 4 * H, fin))
+    forward(n_val, val_length)
+    return [(kind, shape, count) for (kind, shape), count in out.items()]
+
+
+def lstm_epoch_floor(net: nn.Module, train, val, batch: int, threads: int) -> dict:
+    """``{"seconds", "flops", "products"}`` of one LSTM epoch, as :func:`mlp_epoch_floor`."""
+    n, length = train.inputs.shape[:2]
+    nv, lv = val.inputs.shape[:2]
+    prods = lstm_epoch_products(net, n, length, nv, lv, batch)
     return {"seconds": time_products(prods, threads), "flops": products_flops(prods),
             "products": len(prods)}

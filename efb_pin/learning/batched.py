@@ -28,6 +28,12 @@ cell steps per minibatch costs more than the products themselves). Inside, the g
 kept in the order ``o, i, f, g`` (a permutation of nn.LSTM's rows, undone when the weights are
 copied back), so that the three sigmoids and the three ``dc``-driven gradients are each one
 contiguous slice.
+
+Speed (``benchmarks/bench_learning.py``, the recipe's shapes, one thread, alone and together
+interleaved in one run): on an Intel Xeon (AVX-512) the MLP together is as fast as alone
+(speed-up 1.00: its products are large, the loop's overhead small) and the LSTM together is
+slower (0.73): the alone LSTM (oneDNN's fused cell) runs at 1.07x the floor of its matrix
+products, the hand-written cell at 1.46x, so there is nothing for batching to win on this CPU.
 """
 
 from __future__ import annotations
