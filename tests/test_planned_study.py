@@ -233,7 +233,7 @@ def _doc(net, content, seed, char, upper, feedback, ious, rng):
                      "distance_mm": 1.0, "angular_mse": 1e-4 * (1 - v)} for i, v in enumerate(ious)]}
     if upper == "planned":
         d.update(upper="planned", recording="planned",
-                 planned={"reference_recording": 100, "joint_rms_rad": {"A": 0.011, "4": 0.013}[char],
+                 planned={"reference_recording": 100, "joint_rms_rad": {"A": 0.011, "4": 0.013}.get(char, 0.02),
                           "joint_rms_by_joint_rad": [0.001, 0.002, 0.02, 0.003, 0.004, 0.005],
                           "planned_seconds": 10.0, "recording_seconds": 9.5,
                           "alignment": "normalised time"})
@@ -420,3 +420,23 @@ def test_a_tiny_study_with_both_uppers_end_to_end(tiny, monkeypatch):
     assert "IoU without → with feedback on the replayed and on the planned upper layer" in md
     csv = (out / "tables" / "main.csv").read_text().splitlines()
     assert csv[0].startswith("network,content,train_timing,character,taught,upper,run,")
+
+
+def test_an_alphabet_part_of_several_contents_gets_one_alphabet_table_per_content():
+    """The alphabet table pools over seeds and trials, never over contents (nor over upper
+    sources: its rows are the replayed cells')."""
+    rng = np.random.default_rng(5)
+    chars = list("ABCDEFGHIJ")
+    docs = [_doc("mlp", content, seed, c, upper, fb,
+                 [0.2 + 0.3 * (content == "theta") + 0.1 * fb + 0.2 * (upper == "planned")] * 2, rng)
+            for content in ("theta", "theta,dtheta,tau") for seed in (0, 1) for c in chars
+            for upper in ("replayed", "planned") for fb in (False, True)]
+    titles = [t[0] for t in extra_tables("p", docs, {})]
+    alpha = [t for t in titles if "every character" in t]
+    assert alpha == ["p, mlp [theta]: every character, without → with feedback (pooled over "
+                     "seeds and trials)", "p, mlp [theta, dtheta, tau]: every character, "
+                     "without → with feedback (pooled over seeds and trials)"]
+    tables = extra_tables("p", docs, {})
+    for title, want in ((alpha[0], "0.500 → 0.600"), (alpha[1], "0.200 → 0.300")):
+        rows = _rows(_table(tables, title)[1])
+        assert {r[1] for r in rows[1:]} == {want}  # the replayed cells of that content only

@@ -111,15 +111,30 @@ def _gain_sweep(name: str, docs: list[dict]):
 # ----------------------------------------------------------------------------- alphabet
 
 
-def _alphabet(name: str, docs: list[dict], store: Path | None, novelty_of: dict):
+def _alphabet(name: str, docs: list[dict], store: Path | None, novelty_of: dict,
+              fname: str | None = None):
     """``(tables, figures)`` of an alphabet part (figures only with a ``store``): per
     teaching set its own table and figures, then (with two or more sets) what the wider
-    sets buy on the characters none of them was taught.
+    sets buy on the characters none of them was taught. A part of several networks or
+    upper contents gets all of that per (network, content), each titled with them.
 
-    ``novelty_of``: character -> novelty, or teaching set -> (character -> novelty)."""
+    ``novelty_of``: character -> novelty, or teaching set -> (character -> novelty);
+    ``fname``: the figures' file-name stem (default ``name``)."""
     plain = [d for d in docs if _plain(d["run"])]
     if len(plots.ordered(d["character"] for d in plain)) < 10:
         return [], []
+    fname = fname or name
+    setups = plots.ordered((d["training"]["network"], d["training"]["content"]) for d in plain)
+    if len(setups) > 1:  # one network and content at a time: never pooled across them
+        tables, figs = [], []
+        for net, content in setups:
+            sel = [d for d in plain
+                   if (d["training"]["network"], d["training"]["content"]) == (net, content)]
+            t, f = _alphabet(f"{name}, {net} [{content.replace(',', ', ')}]", sel, store,
+                             novelty_of, f"{fname}_{net}_{content.replace(',', '_')}")
+            tables += t
+            figs += f
+        return tables, figs
     sets = plots.ordered(taught(d["training"]) for d in plain)
     if novelty_of and not all(isinstance(v, dict) for v in novelty_of.values()):
         novelty_of = {sets[0]: novelty_of}  # the older layout: the first set's
@@ -127,8 +142,8 @@ def _alphabet(name: str, docs: list[dict], store: Path | None, novelty_of: dict)
     for k, ts in enumerate(sets):
         sel = [d for d in plain if taught(d["training"]) == ts]
         title = name if len(sets) == 1 else f"{name}, taught {ts}"
-        fname = name if k == 0 else f"{name}_taught_{ts.replace('+', '')}"
-        t, f, _ = _alphabet_one(title, fname, sel, store, novelty_of.get(ts, {}),
+        stem = fname if k == 0 else f"{fname}_taught_{ts.replace('+', '')}"
+        t, f, _ = _alphabet_one(title, stem, sel, store, novelty_of.get(ts, {}),
                                 tuple(ts.split("+")))
         tables += t
         figs += f
@@ -136,7 +151,7 @@ def _alphabet(name: str, docs: list[dict], store: Path | None, novelty_of: dict)
         rows = _teaching_rows(plain, sets)  # bootstraps: once for the table and the figure
         tables.append(_teaching_table(name, rows, sets))
         if store is not None:
-            figs.append(_teaching_figure(name, rows, sets))
+            figs.append(_teaching_figure(fname, rows, sets))
     return tables, figs
 
 
