@@ -192,7 +192,8 @@ def part_tables(name: str, docs: list[dict]) -> list[tuple[str, str, list[list[s
                 cells += [f"{fmt.format(e['mean'])} [{fmt.format(e['ci95'][0])}, {fmt.format(e['ci95'][1])}]",
                           f"{e['helped']} of {e['pairs']}"]
         for m, e in r["effect"].items():
-            eff_csv.append(_csv(r) + [m, e["mean"], e["ci95"][0], e["ci95"][1], e["helped"], e["pairs"]])
+            eff_csv.append(_csv(r) + [m, e["mean"], e["ci95"][0], e["ci95"][1], e["helped"],
+                                      e["pairs"]])
         eff_rows.append(lead + cells)
     if eff_rows:
         eh = head + ["ΔIoU 2 mm [95 % CI]", "IoU helped", "Δangular MSE [95 % CI]", "angle helped"]

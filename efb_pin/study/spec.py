@@ -81,7 +81,8 @@ PRECISIONS = ("float32",)
 
 #: Where a cell's upper layer comes from: ``"replayed"``, a bilateral recording of the
 #: character (the paper's; indices 100, 101, ...), or ``"planned"``, the one upper layer
-#: planned from the character's glyph (:func:`~efb_pin.hierarchy.planned_upper.planned_demonstration`).
+#: planned from the character's glyph
+#: (:func:`~efb_pin.hierarchy.planned_upper.planned_demonstration`).
 UPPER_SOURCES = ("replayed", "planned")
 
 

@@ -4,11 +4,11 @@ layers and trained lower layers, each computed once and found again by its key.
 The store is the user's cache folder (``$EFB_PIN_CACHE``, else ``$XDG_CACHE_HOME/efb_pin``,
 else ``~/.cache/efb_pin``). Demonstration, recording and planned-layer files are keyed by a
 hash of everything that changes them: the package version, the source code of the modules
-that produce them, the presets and the seeds (a planned layer has none); trained lower layers by their data's hash, their
-settings and the training algorithm's version (:func:`training_key`). What the store reads
-is checked (a file against the SHA-256 written beside it, a checkpoint against its own run
-identity); a damaged entry is computed again with a
-:class:`~efb_pin.errors.StoreEntryDamaged` warning (:func:`damaged`), never used.
+that produce them, the presets and the seeds (a planned layer has none); trained lower
+layers by their data's hash, their settings and the training algorithm's version
+(:func:`training_key`). What the store reads is checked (a file against the SHA-256 written
+beside it, a checkpoint against its own run identity); a damaged entry is computed again
+with a :class:`~efb_pin.errors.StoreEntryDamaged` warning (:func:`damaged`), never used.
 """
 
 from __future__ import annotations

@@ -179,7 +179,7 @@ def upper_distance(planned, recorded) -> dict:
     mostly that, and the recording's size, slant and offset.
 
     Args:
-        planned, recorded: :class:`~efb_pin.recording.Demonstration`\ s (their follower's
+        planned, recorded: :class:`~efb_pin.recording.Demonstration`\\ s (their follower's
             ``theta`` [rad], (T, 7)).
     Returns:
         ``{"joint_rms_rad", "joint_rms_by_joint_rad" (six, J1 J2 J4 J5 J6 J7),
