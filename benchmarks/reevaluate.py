@@ -15,7 +15,8 @@ compare them with the committed JSON (issue 22).
    ``--tolerance`` (exit 1 otherwise). One of evaluation version 1 (the OpenCV raster IoU,
    before issue 22) is compared through the raster IoU every new trial keeps beside the exact
    one (``iou_2mm_opencv``): on the machine that made it, that reproduces it bit for bit,
-   which shows the lower layers are the ones behind the committed numbers.
+   which shows the lower layers are the ones behind the committed numbers (its cell mean is
+   held to ``--tolerance`` too).
 3. ``--write`` puts the re-evaluated documents into ``docs/results/<study>/<part>.json`` in
    place of the committed ones they pair with; committed evaluations with no committed lower
    layer stay as they are (the tables mark those still of version 1). Then run
@@ -72,6 +73,7 @@ def compare(new_docs: list[dict], old_docs: list[dict]) -> dict:
     out = {"paired": 0, "unpaired_new": 0, "current": 0, "version1": 0,
            "max_abs_diff_cell_iou": 0.0, "max_abs_diff_trial_iou": 0.0,
            "max_abs_diff_angular_mse_rel": 0.0, "max_abs_diff_raster_vs_v1": 0.0,
+           "max_abs_diff_cell_raster_vs_v1": 0.0,
            "exact_minus_raster_2mm_mean": None}
     shift = []
     for d in new_docs:
@@ -85,6 +87,8 @@ def compare(new_docs: list[dict], old_docs: list[dict]) -> dict:
             out["version1"] += 1
             diff = max(abs(a["iou_2mm_opencv"] - b["iou_2mm"]) for a, b in zip(d["trials"], o["trials"]))
             out["max_abs_diff_raster_vs_v1"] = max(out["max_abs_diff_raster_vs_v1"], diff)
+            cell = abs(_mean(d, "iou_2mm_opencv") - _mean(o, "iou_2mm"))
+            out["max_abs_diff_cell_raster_vs_v1"] = max(out["max_abs_diff_cell_raster_vs_v1"], cell)
             continue
         out["current"] += 1
         for key in ("iou_2mm", "iou_4mm"):
@@ -169,7 +173,8 @@ def main(argv: list[str] | None = None) -> int:
         c = compare(new_doc["evaluations"], old_doc["evaluations"])
         c["not_reevaluated"] = len(old_doc["evaluations"]) - c["paired"]
         figures["parts_compared"][part.name] = c
-        worst = max(worst, c["max_abs_diff_cell_iou"])
+        # a version-1 cell is held to the same tolerance through its raster IoU
+        worst = max(worst, c["max_abs_diff_cell_iou"], c["max_abs_diff_cell_raster_vs_v1"])
         print(f"{a.study}/{part.name}: {c['paired']} cells re-evaluated ({c['current']} against "
               f"current documents, {c['version1']} against version 1), {c['not_reevaluated']} "
               f"not (no committed lower layer); largest cell-mean IoU difference "
