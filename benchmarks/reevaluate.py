@@ -1,8 +1,8 @@
 """Re-evaluate committed results from the committed lower layers, without training, and
 compare them with the committed JSON (issue 22).
 
-    python benchmarks/reevaluate.py --study paper [--parts main ...] [--workers N]
-        [--layers docs/results/layers] [--tolerance 0.01] [--write] [--store DIR]
+    python benchmarks/reevaluate.py --study paper [--parts main ...] [--characters A ...]
+        [--workers N] [--layers docs/results/layers] [--tolerance 0.01] [--write] [--store DIR]
 
 1. The study's committed specification (``docs/results/<study>/spec.json``), restricted to
    ``--parts``, is run with ``efb_pin.study.runner.run(..., layers=..., train=False)`` into
@@ -117,6 +117,8 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--study", default="paper", help="a folder of docs/results/")
     ap.add_argument("--parts", nargs="*", default=None, help="parts to re-evaluate (default: all)")
+    ap.add_argument("--characters", nargs="*", default=None,
+                    help="only these characters of each part (default: the part's)")
     ap.add_argument("--layers", default=str(LAYERS))
     ap.add_argument("--workers", type=int, default=None)
     ap.add_argument("--tolerance", type=float, default=0.01,
@@ -147,6 +149,10 @@ def main(argv: list[str] | None = None) -> int:
             print(f"--parts {bad} are not parts of {a.study!r}; choose among {names}", file=sys.stderr)
             return 2
         spec = replace(spec, parts=tuple(p for p in spec.parts if p.name in a.parts))
+    if a.characters:
+        spec = replace(spec, parts=tuple(
+            replace(p, characters=tuple(c for c in p.characters if c in a.characters))
+            for p in spec.parts if any(c in a.characters for c in p.characters)))
     tmp = tempfile.TemporaryDirectory(prefix="efb_reeval_")
     store = a.store or os.path.join(tmp.name, "store")
     out = a.out or os.path.join(tmp.name, "out")
