@@ -398,12 +398,13 @@ def test_committed_layers_reevaluate_a_study_without_training(smoke, tmp_path):
 
 
 @pytest.mark.integration
-def test_committed_layers_on_other_data_install_within_tolerance_or_are_refused(smoke, tmp_path):
-    """Another CPU re-collects demonstrations that differ in the last bits: their hash
-    differs, the training statistics agree to far within NORMALIZER_TOLERANCE, and the
-    layer is installed with the difference recorded. Demonstrations that differ for real
-    (a 2 % change of the joint angles: a changed plant or operator) are refused with a
-    warning, and the cell stays missing under --no-train."""
+def test_committed_layers_on_other_data_install_by_code_identity_or_statistics(smoke, tmp_path):
+    """Another CPU re-collects other demonstrations (their hash differs) from the SAME code
+    (the same store entries): the layer is installed as "same code", the difference of the
+    training statistics recorded. If the code that makes demonstrations changed since the
+    layer was trained (its cell.json names other store entries), the statistics decide: a
+    1e-12 rad change installs "within tolerance", a 2 % change of the joint angles (a
+    changed plant or operator) is refused with a warning and the cell stays missing."""
     import hashlib
     import shutil
     from dataclasses import replace
@@ -415,6 +416,12 @@ def test_committed_layers_on_other_data_install_within_tolerance_or_are_refused(
     store_ref, _, _ = smoke
     layers = tmp_path / "layers"
     _finish(_study(store_ref, tmp_path / "o1", "--no-train", "--save-layers", str(layers)))
+    other_code = tmp_path / "layers_other_code"
+    shutil.copytree(layers, other_code)
+    for f in other_code.glob("*/cell.json"):
+        doc = json.loads(f.read_text())
+        doc["demonstrations"] = ["demos_A_0000000000000000.h5"]  # made by other code
+        f.write_text(json.dumps(doc))
 
     def store_with(scale: float, name: str) -> Path:
         store = tmp_path / name
@@ -433,20 +440,25 @@ def test_committed_layers_on_other_data_install_within_tolerance_or_are_refused(
             f.with_name(f.name + ".sha256").write_text(digest + "\n")
         return store
 
+    def installed(store: Path) -> list[dict]:
+        return [json.loads(p.read_text()) for p in store.glob("lower_*/installed.json")]
+
     near = store_with(1.0, "near")
     log = _finish(_study(near, tmp_path / "out_near", "--no-train", "--layers", str(layers)))
     assert "installed 3 committed lower layers" in log
-    docs = [json.loads(p.read_text()) for p in near.glob("lower_*/installed.json")]
-    assert len(docs) == 3
-    for d in docs:
-        assert d["match"] == "within tolerance", d
-        assert 0 < d["normalizer_difference"] < 1e-6
+    docs = installed(near)
+    assert len(docs) == 3 and all(d["match"] == "same code" for d in docs)
+    assert all(0 < d["normalizer_difference"] < 1e-6 for d in docs)
+
+    near2 = store_with(1.0, "near2")
+    log = _finish(_study(near2, tmp_path / "out_near2", "--no-train", "--layers", str(other_code)))
+    assert "installed 3 committed lower layers" in log
+    assert all(d["match"] == "within tolerance" for d in installed(near2))
 
     far = store_with(1.02, "far")
-    log = _finish(_study(far, tmp_path / "out_far", "--no-train", "--layers", str(layers)))
+    log = _finish(_study(far, tmp_path / "out_far", "--no-train", "--layers", str(other_code)))
     assert "installed" not in log and "is not used" in log and "train it again" in log
-    assert "evaluations are missing" in log
-    assert not list(far.glob("lower_*/installed.json"))
+    assert "evaluations are missing" in log and not installed(far)
 
 
 def test_bad_layer_folders_are_refused_before_any_work(tmp_path):

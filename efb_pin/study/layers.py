@@ -2,31 +2,44 @@
 machine re-evaluates its results in minutes instead of retraining them for hours.
 
 The store finds a trained lower layer by the hash of its DATA (:func:`~.store.training_key`):
-the demonstrations it was taught, re-collected on another CPU, differ in their last bits
-(a closed loop with encoders turns a last-bit difference into a whole count now and then),
-so their hash, and the store key, differ too. A committed layer is therefore found by its
+the demonstrations it was taught, re-collected on another CPU, differ (a closed loop with
+encoders turns a last-bit difference into whole counts), so their hash, and the store key,
+differ too. A committed layer is therefore found by its
 study CELL instead (:func:`cell_name`): the network, the upper content, the timing, the seed,
 the epochs, the thread count, the taught characters with their number of demonstrations,
 collection seed and validation split, and the training algorithm's version — everything of
 :class:`~.tasks.TrainTask` but the data's bits.
 
 Installing one into the store (:func:`install_layers`) then checks that this machine's
-demonstrations of the cell are the ones it was taught, to within the portability
-tolerance: the training statistics (:func:`~efb_pin.learning.dataset.fit_normalizer`, each
-channel's mean and standard deviation over 5 demonstrations, about 20 000 samples) must agree
-with the ones in the layer's sidecar to :data:`NORMALIZER_TOLERANCE` of each channel's
-standard deviation. The same data hash installs it as trained here (``"exact"``); statistics
-within the tolerance install it with the difference recorded (``"within tolerance"``); a
-larger difference (the plant, the operator or the presets changed since it was trained) is
-refused with a warning — the cell is then trained, or left missing with ``--no-train``.
+demonstrations of the cell come from the same code as the ones it was taught:
+
+* the same data hash: installed as trained here (``"exact"``);
+* another data hash but the same demonstration store entries (their file names hash the
+  package version, the source of every module that produces a demonstration, the presets and
+  the seeds): the same code on another CPU (``"same code"``). A closed loop with encoders
+  turns the CPU's last-bit differences into whole counts, so seven demonstrations collected
+  under another code path differ for real: measured on the development Xeon under the AVX2
+  and SSE4 code paths of tests/test_golden.py, the training statistics moved by up to 0.026 of
+  a channel's standard deviation (a joint velocity's spread), far beyond rounding. The layer
+  is the one behind the committed results all the same, and it is used; the difference of
+  the statistics is recorded;
+* other entries (the code that makes demonstrations changed since it was trained): the
+  training statistics (:func:`~efb_pin.learning.dataset.fit_normalizer`, each channel's mean
+  and standard deviation) must agree with the sidecar's within
+  :data:`NORMALIZER_TOLERANCE` of each channel's standard deviation (``"within
+  tolerance"``), else it is refused with a warning — the cell is then trained, or left
+  missing with ``--no-train``. That check is coarse (it is above the CPU spread, so it
+  catches a changed teaching set or operator, not a 1 % friction change): the golden tests
+  are what guard the behaviour of the code.
 
 A committed layer is a folder ``<layers>/<cell name>/`` of:
 
     best.safetensors  best.json   the weights the study evaluates, and their sidecar
     last.json                     the last epoch's sidecar (it shows the training finished)
     history.json                  per-epoch losses
-    cell.json                     the cell (the TrainTask's fields), the store key and data
-                                  hash it had where it was trained
+    cell.json                     the cell (the TrainTask's fields), the store key, data
+                                  hash and demonstration store entries it had where it was
+                                  trained
 
 (not ``last.safetensors``: no evaluation uses the last epoch's weights, and it would double
 the size). In the store, an installed layer is its run folder with the same files and
@@ -54,11 +67,11 @@ __all__ = ["COMMITTED_FILES", "NORMALIZER_TOLERANCE", "Installed", "cell_name", 
 COMMITTED_FILES = ("best.safetensors", "best.json", "last.json", "history.json", "cell.json")
 #: Largest difference of a channel's training mean or standard deviation, in units of that
 #: channel's standard deviation, between this machine's demonstrations and a committed
-#: layer's. Across the CPU code paths of tests/test_golden.py a demonstration's joint angles
-#: agree to well under a milliradian (an encoder count now and then), i.e. about 1e-4 of
-#: their spread; a 1 % change of the plant's friction or of a gain moves the statistics by
-#: more than 1e-3 (the golden tests catch those as changes of behaviour).
-NORMALIZER_TOLERANCE = 1e-3
+#: layer's when the code that makes them changed since it was trained. The CPU code paths
+#: of tests/test_golden.py moved them by up to 0.026 (native against AVX2: 0.020; against
+#: SSE4: 0.026; the demonstrations' closed loop with encoders amplifies rounding), so the
+#: tolerance sits above that.
+NORMALIZER_TOLERANCE = 0.05
 
 _FORMAT = "efb_pin.committed_layer"
 _VERSION = 1
@@ -118,6 +131,7 @@ def save_layers(plan, dest: str | Path) -> list[str]:
         best = _sidecar(run_dir / "best.json")
         cell = {"format": _FORMAT, "version": _VERSION, "cell": target.name,
                 "task": task.describe(), "store_key": run_dir.name,
+                "demonstrations": _demonstration_entries(task),
                 "data_hash": best.get("data_hash"), "machine": best.get("machine")}
         stage = StagedDir(target, False, COMMITTED_FILES, "committed layer")
         try:
@@ -134,13 +148,22 @@ def save_layers(plan, dest: str | Path) -> list[str]:
 @dataclass(frozen=True)
 class Installed:
     """One committed layer put into the store: its cell, the store run folder, and how it
-    matched this machine's data (``"exact"`` or ``"within tolerance"``, with the largest
-    normaliser difference in units of the channel's standard deviation)."""
+    matched this machine's data (``"exact"``, ``"same code"`` or ``"within tolerance"``, see
+    the module docstring), with the largest difference of the training statistics in units
+    of the channel's standard deviation (0 when exact)."""
 
     cell: str
     run_dir: Path
     match: str
     normalizer_difference: float
+
+
+def _demonstration_entries(task: TrainTask) -> list[str]:
+    """The store file names of ``task``'s demonstrations: they hash the package version, the
+    producing modules' source, the presets and the seeds (:func:`~.store.demonstrations_path`)."""
+    from .store import demonstrations_path
+
+    return [demonstrations_path(d.char, d.n_demos, d.seed).name for d in task.data]
 
 
 def _normalizer_difference(task: TrainTask, committed: dict) -> float:
@@ -203,15 +226,16 @@ def install_layers(plan, src: str | Path) -> list[Installed]:
             warnings.warn(f"committed layer {folder.name} is not used: {exc}", stacklevel=2)
             continue
         exact = best.get("data_hash") == data_hash(task.demos())
+        same_code = cell.get("demonstrations") == _demonstration_entries(task)
         diff = 0.0 if exact else _normalizer_difference(task, best.get("normalizer", {}))
-        if not exact and not diff <= NORMALIZER_TOLERANCE:
+        if not exact and not same_code and not diff <= NORMALIZER_TOLERANCE:
             warnings.warn(
                 f"committed layer {folder.name} is not used: it was taught other demonstrations "
-                f"than this machine collects (training statistics differ by {diff:.2g} std, "
-                f"more than {NORMALIZER_TOLERANCE:g}): the plant, the operator or the presets "
-                "changed since it was trained; train it again", stacklevel=2)
+                f"than this machine collects (the code that makes them changed since, and the "
+                f"training statistics differ by {diff:.2g} std, more than "
+                f"{NORMALIZER_TOLERANCE:g}); train it again", stacklevel=2)
             continue
-        match = "exact" if exact else "within tolerance"
+        match = "exact" if exact else "same code" if same_code else "within tolerance"
         names = (*COMMITTED_FILES[:-1], "installed.json")
         stage = StagedDir(run_dir, False, names, "store run folder")
         try:
