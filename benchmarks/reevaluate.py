@@ -2,7 +2,7 @@
 compare them with the committed JSON (issue 22).
 
     python benchmarks/reevaluate.py --study paper [--parts main ...] [--characters A ...]
-        [--workers N] [--layers docs/results/layers] [--tolerance 0.01] [--write] [--store DIR]
+        [--workers N] [--layers docs/results/layers] [--tolerance 0.05] [--write] [--store DIR]
 
 1. The study's committed specification (``docs/results/<study>/spec.json``), restricted to
    ``--parts``, is run with ``efb_pin.study.runner.run(..., layers=..., train=False)`` into
@@ -11,8 +11,10 @@ compare them with the committed JSON (issue 22).
    against this machine's demonstrations, :mod:`efb_pin.study.layers`), nothing trained.
 2. Each re-evaluated cell (training, character, recording, run variant) is paired with the
    committed one. A committed evaluation of the current version is compared metric by
-   metric: the largest difference of a cell's mean IoU (2 and 4 mm) must stay within
-   ``--tolerance`` (exit 1 otherwise). One of evaluation version 1 (the OpenCV raster IoU,
+   metric: the largest difference of a cell's mean IoU (2 and 4 mm) must be 0 where every
+   layer was installed ``exact`` (this machine's demonstrations: bit-identical) and within
+   ``--tolerance`` (:data:`PORTABILITY_TOLERANCE`) where they differ (another CPU); exit 1
+   otherwise. One of evaluation version 1 (the OpenCV raster IoU,
    before issue 22) is compared through the raster IoU every new trial keeps beside the exact
    one (``iou_2mm_opencv``): on the machine that made it, that reproduces it bit for bit,
    which shows the lower layers are the ones behind the committed numbers (its cell mean is
@@ -41,6 +43,13 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "docs" / "results"
 LAYERS = RESULTS / "layers"
+#: Largest difference of a cell's mean IoU (5 trials) from the committed one accepted on
+#: another CPU. Measured on the development Xeon: the 18 cells of 'A' of the main table's three
+#: MLPs re-evaluated under the AVX2 code path of tests/test_golden.py (demonstrations and
+#: upper-layer recordings re-collected there, so every trial runs from other data) moved by
+#: up to 0.028 (one trial by up to 0.086; the paired feedback effect of a (seed, recording)
+#: pair by up to the figure this script prints as max_abs_diff_effect).
+PORTABILITY_TOLERANCE = 0.05
 #: the training fields that name where it ran, not what it is
 _NOT_IDENTITY = ("key", "best_epoch", "val_loss")
 
@@ -102,7 +111,36 @@ def compare(new_docs: list[dict], old_docs: list[dict]) -> dict:
                                                   abs(a - b) / max(abs(b), 1e-300))
     if shift:
         out["exact_minus_raster_2mm_mean"] = sum(shift) / len(shift)
+    out["max_abs_diff_effect"] = _effect_difference(new_docs, old)
     return out
+
+
+def _effect_difference(new_docs: list[dict], old: dict) -> float:
+    """Largest difference of a (training, character, recording) pair's feedback effect
+    (mean IoU 2 mm with − without) between the new and the committed documents; version-1
+    committed documents through the new ones' raster IoU."""
+    def pair_key(d):
+        t = {k: v for k, v in d["training"].items() if k not in _NOT_IDENTITY}
+        faults = {k: v for k, v in d["run"].items() if k not in ("feedback", "reading", "gain")}
+        return json.dumps([t, d["character"], d["recording"], faults], sort_keys=True)
+
+    groups: dict = {}
+    for d in new_docs:
+        o = old.get(cell_identity(d))
+        if o is None:
+            continue
+        v1 = str(o.get("version")) == "1"
+        new_iou = _mean(d, "iou_2mm_opencv" if v1 else "iou_2mm")
+        old_iou = _mean(o, "iou_2mm")
+        side = "with" if d["run"]["feedback"] else "without"
+        groups.setdefault(pair_key(d), {})[side] = (new_iou, old_iou)
+    worst = 0.0
+    for g in groups.values():
+        if "with" in g and "without" in g:
+            e_new = g["with"][0] - g["without"][0]
+            e_old = g["with"][1] - g["without"][1]
+            worst = max(worst, abs(e_new - e_old))
+    return worst
 
 
 def merge(new_docs: list[dict], old_docs: list[dict]) -> list[dict]:
@@ -121,8 +159,11 @@ def main(argv: list[str] | None = None) -> int:
                     help="only these characters of each part (default: the part's)")
     ap.add_argument("--layers", default=str(LAYERS))
     ap.add_argument("--workers", type=int, default=None)
-    ap.add_argument("--tolerance", type=float, default=0.01,
-                    help="largest accepted difference of a cell's mean IoU from the committed one")
+    ap.add_argument("--tolerance", type=float, default=PORTABILITY_TOLERANCE,
+                    help="largest accepted difference of a cell's mean IoU from the committed "
+                    "one when the demonstrations differ from those the layers were taught "
+                    "(another CPU); where they are the same (every layer installed 'exact') "
+                    "the re-evaluation must be bit-identical")
     ap.add_argument("--store", default=None, help="store folder (default: a new temporary one)")
     ap.add_argument("--out", default=None, help="the study's output folder (default: temporary)")
     ap.add_argument("--write", action="store_true", help="merge into docs/results/<study>/")
@@ -166,7 +207,7 @@ def main(argv: list[str] | None = None) -> int:
                      "torch_capability": torch.backends.cpu.get_cpu_capability(),
                      "workers": res["timings"]["workers"], "wall_s": round(wall, 1),
                      "installed_layers": len(installed),
-                     "installed_within_tolerance": sum(i["match"] != "exact" for i in installed),
+                     "installed_not_exact": sum(i["match"] != "exact" for i in installed),
                      "evaluations": len(res["docs"]), "missing": len(res["missing"]),
                      "tolerance": a.tolerance, "parts_compared": {}}
     worst = 0.0
@@ -195,7 +236,11 @@ def main(argv: list[str] | None = None) -> int:
                 elif k != "evaluations":
                     merged[k] = v
             write_text_atomic(old_path, json.dumps(merged, indent=1) + "\n", overwrite=True)
-    figures["within_tolerance"] = worst <= a.tolerance
+    # same demonstrations as the layers were taught (this machine's code path): the
+    # re-evaluation must be bit-identical; otherwise within the portability tolerance
+    same_data = bool(installed) and all(i["match"] == "exact" for i in installed)
+    figures["tolerance"] = 0.0 if same_data else a.tolerance
+    figures["within_tolerance"] = worst <= figures["tolerance"]
     print(json.dumps(figures))
     return 0 if figures["within_tolerance"] else 1
 
