@@ -88,6 +88,11 @@ def cell_rows(docs: list[dict]) -> list[dict]:
                "iou_method": _iou_method(ds)}
         for m, *_ in _METRICS:
             row[m] = pooled(ds, m)
+        # the OpenCV raster's IoU every trial of evaluation version 2 keeps beside the exact
+        # one: the README's comparison of the two metrics on the same trials
+        has_raster = all("iou_2mm_opencv" in t for d in ds for t in d["trials"])
+        if has_raster:
+            row["iou_2mm_opencv"] = pooled(ds, "iou_2mm_opencv")
         widths = sorted({w for d in ds for t in d["trials"] for w in t.get("iou_by_width_mm", {})},
                         key=float)
         row["iou_by_width_mm"] = {
@@ -111,6 +116,8 @@ def cell_rows(docs: list[dict]) -> list[dict]:
             if base:
                 row["effect"] = {m: paired_effect(base, ds, m) for m in
                                  ("iou_2mm", "iou_4mm", "distance_mm", "angular_mse")}
+                if has_raster and all("iou_2mm_opencv" in t for d in base for t in d["trials"]):
+                    row["effect_opencv"] = paired_effect(base, ds, "iou_2mm_opencv")
         rows.append(row)
     order = {"mlp": 0, "lstm": 1}
     first = {}
@@ -211,6 +218,24 @@ def part_tables(name: str, docs: list[dict]) -> list[tuple[str, str, list[list[s
         lh = head + ["power above 20 Hz", "lag-1 autocorr.", "rms [z]"]
         tables.append((f"{name}: the feedback loop — the correction's spectrum (mean over trials)",
                        markdown_table(lh, loop_rows), loop_csv))
+    m_rows, m_csv = [], [_csv_head("iou_2mm_opencv", "iou_2mm", "effect_opencv", "effect")]
+    for r in rows:
+        if "iou_2mm_opencv" not in r or r["iou_2mm_opencv"]["mean"] is None \
+                or r["iou_2mm"]["mean"] is None:
+            continue
+        old, new = r["iou_2mm_opencv"]["mean"], r["iou_2mm"]["mean"]
+        eo, ee = r.get("effect_opencv"), r.get("effect", {}).get("iou_2mm")
+        effect = ("—", "—") if eo is None or eo["mean"] is None or ee["mean"] is None else (
+            f"{eo['mean']:+.3f} [{eo['ci95'][0]:+.3f}, {eo['ci95'][1]:+.3f}]",
+            f"{ee['mean']:+.3f} [{ee['ci95'][0]:+.3f}, {ee['ci95'][1]:+.3f}]")
+        m_rows.append(_lead(r) + [f"{old:.3f}", f"{new:.3f}", f"{new - old:+.3f}", *effect])
+        m_csv.append(_csv(r) + [old, new, None if eo is None else eo["mean"],
+                                     None if ee is None else ee["mean"]])
+    if m_rows:
+        mh = head + ["IoU 2 mm, raster", "IoU 2 mm, exact", "exact − raster",
+                     "ΔIoU raster [95 % CI]", "ΔIoU exact [95 % CI]"]
+        tables.append((f"{name}: the exact IoU against the OpenCV raster's, same trials (2 mm)",
+                       markdown_table(mh, m_rows), m_csv))
     return tables
 
 
