@@ -12,6 +12,7 @@ current (exit 1 if not, or if a block names no JSON); ``tests/test_readme.py`` r
 from __future__ import annotations
 
 import argparse
+import json
 import re
 import sys
 from pathlib import Path
@@ -57,6 +58,28 @@ def readme_blocks(results_root: str | Path) -> dict[str, str]:
                 while key in out:
                     key, n = f"{study.name}/{part}#{slug}-{n}", n + 1
                 out[key] = text
+    out.update(write_blocks(root))
+    return out
+
+
+def write_blocks(results_root: str | Path) -> dict[str, str]:
+    """``{"write/<name>": markdown}`` for every ``docs/results/write/<name>.json`` (the runs
+    of ``efb-pin write`` kept as results: ``{"text", "runs": [metrics.json, ...]}``): one row
+    per run, the per-character IoU at a 4 mm pen and the means at 4 and 2 mm."""
+    from efb_pin.evaluation.metrics import markdown_table
+
+    out = {}
+    for path in sorted((Path(results_root) / "write").glob("*.json")):
+        doc = json.loads(path.read_text())
+        chars = [c["char"] for c in doc["runs"][0]["characters"]]
+        head = ["lower layer", "feedback", *[f"'{c}'" for c in chars], "mean 4 mm", "mean 2 mm"]
+        rows = []
+        for run in doc["runs"]:
+            name = Path(run["lower_layer"]["checkpoint"]).name
+            rows.append([f"`{name}`", "w/" if run["settings"]["feedback"] else "w/o",
+                         *[f"{c['iou_4mm']:.2f}" for c in run["characters"]],
+                         f"{run['mean_iou_4mm']:.3f}", f"{run['mean_iou_2mm']:.3f}"])
+        out[f"write/{path.stem}"] = markdown_table(head, rows)
     return out
 
 

@@ -520,3 +520,12 @@ def test_every_command_line_in_the_documents_parses():
             parser.parse_args(shlex.split(line)[1:])
         except SystemExit as exc:
             raise AssertionError(f"{name}: the command does not parse: {line}") from exc
+
+
+def test_the_writing_numbers_are_the_committed_runs():
+    """The README's sentence on `efb-pin write` quotes the committed runs' means."""
+    doc = json.loads((RESULTS / "write" / "HELLO_42.json").read_text())
+    by_feedback = {r["settings"]["feedback"]: r["mean_iou_4mm"] for r in doc["runs"]}
+    text = " ".join(_read(ROOT / "README.md").split())
+    assert (f"0.{round(by_feedback[True] * 1000):03d} with feedback, "
+            f"0.{round(by_feedback[False] * 1000):03d} without") in text
