@@ -44,11 +44,11 @@ ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "docs" / "results"
 LAYERS = RESULTS / "layers"
 #: Largest difference of a cell's mean IoU (5 trials) from the committed one accepted on
-#: another CPU. Measured on the development Xeon: the 18 cells of 'A' of the main table's three
-#: MLPs re-evaluated under the AVX2 code path of tests/test_golden.py (demonstrations and
+#: another CPU. Measured on the development Xeon: the main table's 54 cells of its three MLPs
+#: re-evaluated under the AVX2 code path of tests/test_golden.py (demonstrations and
 #: upper-layer recordings re-collected there, so every trial runs from other data) moved by
-#: up to 0.028 (one trial by up to 0.086; the paired feedback effect of a (seed, recording)
-#: pair by up to the figure this script prints as max_abs_diff_effect).
+#: up to 0.033 (one trial by up to 0.086); the feedback effect of one (seed, recording) pair
+#: by up to 0.041, that of a table row (9 pairs pooled) by up to 0.007.
 PORTABILITY_TOLERANCE = 0.05
 #: the training fields that name where it ran, not what it is
 _NOT_IDENTITY = ("key", "best_epoch", "val_loss")
@@ -111,14 +111,15 @@ def compare(new_docs: list[dict], old_docs: list[dict]) -> dict:
                                                   abs(a - b) / max(abs(b), 1e-300))
     if shift:
         out["exact_minus_raster_2mm_mean"] = sum(shift) / len(shift)
-    out["max_abs_diff_effect"] = _effect_difference(new_docs, old)
+    out["max_abs_diff_effect"], out["max_abs_diff_row_effect"] = _effect_difference(new_docs, old)
     return out
 
 
 def _effect_difference(new_docs: list[dict], old: dict) -> float:
     """Largest difference of a (training, character, recording) pair's feedback effect
-    (mean IoU 2 mm with − without) between the new and the committed documents; version-1
-    committed documents through the new ones' raster IoU."""
+    (mean IoU 2 mm with − without) between the new and the committed documents, and of a
+    table row's (the pairs of every seed and recording pooled); version-1 committed
+    documents through the new ones' raster IoU."""
     def pair_key(d):
         t = {k: v for k, v in d["training"].items() if k not in _NOT_IDENTITY}
         faults = {k: v for k, v in d["run"].items() if k not in ("feedback", "reading", "gain")}
@@ -134,13 +135,22 @@ def _effect_difference(new_docs: list[dict], old: dict) -> float:
         old_iou = _mean(o, "iou_2mm")
         side = "with" if d["run"]["feedback"] else "without"
         groups.setdefault(pair_key(d), {})[side] = (new_iou, old_iou)
-    worst = 0.0
-    for g in groups.values():
+    worst, rows = 0.0, {}
+    for k, g in groups.items():
         if "with" in g and "without" in g:
             e_new = g["with"][0] - g["without"][0]
             e_old = g["with"][1] - g["without"][1]
             worst = max(worst, abs(e_new - e_old))
-    return worst
+            t, char, _, faults = json.loads(k)
+            t.pop("seed", None)  # a table's row pools the seeds and recordings
+            row = json.dumps([t, char, faults], sort_keys=True)
+            rows.setdefault(row, []).append((e_new, e_old))
+    row_worst = 0.0
+    for pairs in rows.values():
+        e_new = sum(p[0] for p in pairs) / len(pairs)
+        e_old = sum(p[1] for p in pairs) / len(pairs)
+        row_worst = max(row_worst, abs(e_new - e_old))
+    return worst, row_worst
 
 
 def merge(new_docs: list[dict], old_docs: list[dict]) -> list[dict]:
