@@ -175,7 +175,7 @@ def test_one_table_of_a_part_by_its_slug():
     blocks = _tool().readme_blocks(RESULTS)
     whole = blocks["paper/main"]
     singles = [v for k, v in blocks.items() if k.startswith("paper/main#")]
-    assert len(singles) == 3 and "\n\n".join(singles) == whole
+    assert len(singles) == 4 and "\n\n".join(singles) == whole
     assert "paper/main#main-feedback-effect-with-without" in blocks
 
 
