@@ -167,6 +167,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--parts", nargs="*", default=None, help="parts to re-evaluate (default: all)")
     ap.add_argument("--characters", nargs="*", default=None,
                     help="only these characters of each part (default: the part's)")
+    ap.add_argument("--networks", nargs="*", default=None,
+                    help="only these networks of each part (default: the part's); e.g. mlp "
+                    "while not every seed of the LSTM is committed, so that no table row "
+                    "mixes re-evaluated and older cells")
     ap.add_argument("--layers", default=str(LAYERS))
     ap.add_argument("--workers", type=int, default=None)
     ap.add_argument("--tolerance", type=float, default=PORTABILITY_TOLERANCE,
@@ -204,6 +208,10 @@ def main(argv: list[str] | None = None) -> int:
         spec = replace(spec, parts=tuple(
             replace(p, characters=tuple(c for c in p.characters if c in a.characters))
             for p in spec.parts if any(c in a.characters for c in p.characters)))
+    if a.networks:
+        spec = replace(spec, parts=tuple(
+            replace(p, networks=tuple(n for n in p.networks if n in a.networks))
+            for p in spec.parts if any(n in a.networks for n in p.networks)))
     tmp = tempfile.TemporaryDirectory(prefix="efb_reeval_")
     store = a.store or os.path.join(tmp.name, "store")
     out = a.out or os.path.join(tmp.name, "out")
