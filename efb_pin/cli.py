@@ -251,6 +251,22 @@ def _cmd_write(a) -> int:
     return 0
 
 
+def _add_feedback_arguments(p: argparse.ArgumentParser, run, law) -> None:
+    """The error feedback's options, shared by `run` and `write` (defaults: ``run``'s
+    reading and ``law``, the paper's)."""
+    from .run_settings import LAWS, READINGS
+
+    p.add_argument("--no-feedback", action="store_true")
+    p.add_argument("--feedback-mode", default=run.reading, choices=list(READINGS),
+                   help=f"the reading of the prediction f^(k+1) (default {run.reading})")
+    p.add_argument("--feedback-gain", type=float, default=law.kp,
+                   help=f"gain g, the kp of the law (the paper: {law.kp:g})")
+    p.add_argument("--feedback-law", default=law.law, choices=list(LAWS),
+                   help="law on the error: p (the paper's), pi, pid")
+    p.add_argument("--ki", type=float, default=law.ki, help="integral gain [1/s] (pi, pid)")
+    p.add_argument("--kd", type=float, default=law.kd, help="derivative gain [s] (pid)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     from .learning.dataset import UPPER_CONTENTS
     from .run_settings import LAWS, READINGS, TIMINGS, FeedbackLaw, RunSettings
@@ -291,16 +307,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--checkpoint", required=True)
     r.add_argument("--char", required=True)
     r.add_argument("--trials", type=int, default=5)
-    r.add_argument("--no-feedback", action="store_true")
-    r.add_argument("--feedback-mode", default=run.reading, choices=list(READINGS),
-                   help=f"the reading of the prediction f^(k+1) (default {run.reading})")
-    r.add_argument("--feedback-gain", type=float, default=law.kp,
-                   help=f"gain g, the kp of the law (the paper: {law.kp:g})")
-    r.add_argument("--feedback-law", default=law.law, choices=list(LAWS),
-                   help="law on the error: p (the paper's), pi, pid")
+    _add_feedback_arguments(r, run, law)
     r.add_argument("--kp", type=float, default=None, help=argparse.SUPPRESS)  # gone: one line
-    r.add_argument("--ki", type=float, default=law.ki, help="integral gain [1/s] (pi, pid)")
-    r.add_argument("--kd", type=float, default=law.kd, help="derivative gain [s] (pid)")
     r.add_argument("--timing", default=None, choices=list(TIMINGS),
                    help="upper-layer timing at run time (default: the network's training timing)")
     r.add_argument("--upper", default=None, choices=list(UPPER_CONTENTS), metavar="CONTENT",
@@ -351,15 +359,7 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("--height", type=float, default=DEFAULT_TEXT_HEIGHT,
                    help=f"cap height [m] (default {DEFAULT_TEXT_HEIGHT:g}, at least "
                    f"{MIN_TEXT_HEIGHT:g}); the line must fit the board")
-    w.add_argument("--no-feedback", action="store_true")
-    w.add_argument("--feedback-mode", default=run.reading, choices=list(READINGS),
-                   help=f"the reading of the prediction f^(k+1) (default {run.reading})")
-    w.add_argument("--feedback-gain", type=float, default=law.kp,
-                   help=f"gain g, the kp of the law (the paper: {law.kp:g})")
-    w.add_argument("--feedback-law", default=law.law, choices=list(LAWS),
-                   help="law on the error: p (the paper's), pi, pid")
-    w.add_argument("--ki", type=float, default=law.ki, help="integral gain [1/s] (pi, pid)")
-    w.add_argument("--kd", type=float, default=law.kd, help="derivative gain [s] (pid)")
+    _add_feedback_arguments(w, run, law)
     w.add_argument("--timing", default=None, choices=list(TIMINGS),
                    help="upper-layer timing at run time (default: the network's training timing)")
     w.add_argument("--seed", type=int, default=0, help="the run's seed (sensor noise, start pose)")
