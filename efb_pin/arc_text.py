@@ -47,6 +47,7 @@ from .dynamics.model import RobotModel
 from .errors import InvalidInput, UnreachableBoard
 from .hierarchy.planned_text import EDGE_MARGIN, check_reach, line_items
 from .hierarchy.planned_upper import planned_demonstration
+from .operator.plan import min_jerk_profile, travel_duration
 from .recording import ArmRecord, Demonstration
 from .state import STATE_DIM, THETA, USED_JOINTS
 
@@ -218,14 +219,11 @@ def turn_demonstration(demo: Demonstration, phi: float, axis_point, axis, board,
 def _travel(a: Demonstration, b: Demonstration, setup: CollectionSetup,
             robot: RobotModel) -> tuple[Demonstration, np.ndarray]:
     """The pen-up move from ``a``'s last sample to ``b``'s first, in joint space, with a
-    minimum-jerk profile over max(0.2 s, 1.8 d / travel speed) for the pen's distance d
-    (the straight layout's rule, ``planned_text.pen_up_travel``), both ends excluded; and
-    the profile s in (0, 1)."""
+    minimum-jerk profile over :func:`~efb_pin.operator.plan.travel_duration` of the pen's
+    distance (the writing plan's rule), both ends excluded; and the profile s in (0, 1)."""
     dt, style = float(setup.gains.dt), setup.style
     d = float(np.linalg.norm(b.pen_tip[0] - a.pen_tip[-1]))
-    n = max(2, int(round(max(0.2, 1.8 * d / style.travel_speed) / dt)) + 1)
-    s = np.linspace(0.0, 1.0, n)[1:-1]
-    s = 10 * s**3 - 15 * s**4 + 6 * s**5
+    s = min_jerk_profile(travel_duration(d, style), dt)[1:-1]
     q0, q1 = a.follower.theta[-1], b.follower.theta[0]
     theta = q0 + (q1 - q0) * s[:, None]
     omega = np.gradient(theta, dt, axis=0)

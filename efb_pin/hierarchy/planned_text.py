@@ -49,7 +49,8 @@ from ..dynamics.model import RobotModel
 from ..dynamics.whiteboard import Whiteboard
 from ..errors import InvalidInput, UnknownCharacter, UnreachableBoard
 from ..operator.characters import SUPPORTED_CHARACTERS, glyph_strokes
-from ..operator.plan import Variation, WritingPlan, plan_writing
+from ..operator.plan import (Variation, WritingPlan, min_jerk_profile, plan_writing,
+                             travel_duration)
 from ..presets import OperatorStyle
 from ..recording import Demonstration
 from ..state import LOCKED_JOINT
@@ -293,14 +294,12 @@ def pen_up_travel(p0: np.ndarray, p1: np.ndarray, style: OperatorStyle, dt: floa
     [m], (3,)): a minimum-jerk move lasting max(0.2 s, 1.8 d / ``style.travel_speed``) over
     the distance d, sampled every ``dt`` [s], both ends included: (n, 3).
 
-    It is :func:`~efb_pin.operator.plan.plan_writing`'s move between two strokes (kept
-    private there; ``tests/test_write.py`` checks that this one gives its samples to the bit),
-    used here between two characters."""
+    It is :func:`~efb_pin.operator.plan.plan_writing`'s move between two strokes (the same
+    :func:`~efb_pin.operator.plan.travel_duration` and
+    :func:`~efb_pin.operator.plan.min_jerk_profile`; ``tests/test_write.py`` checks its
+    samples against the writing plan's to the bit), used here between two characters."""
     p0, p1 = np.asarray(p0, dtype=float), np.asarray(p1, dtype=float)
-    duration = max(0.2, 1.8 * float(np.linalg.norm(p1 - p0)) / style.travel_speed)
-    n = max(2, int(round(duration / dt)) + 1)
-    s = np.linspace(0.0, 1.0, n)
-    s = 10 * s**3 - 15 * s**4 + 6 * s**5
+    s = min_jerk_profile(travel_duration(np.linalg.norm(p1 - p0), style), dt)
     return p0 + (p1 - p0) * s[:, None]
 
 

@@ -31,7 +31,7 @@ from ..errors import InvalidInput
 from ..presets import OperatorStyle
 from .characters import check_char, character_strokes, resample_polyline
 
-__all__ = ["Variation", "WritingPlan", "plan_writing"]
+__all__ = ["Variation", "WritingPlan", "min_jerk_profile", "plan_writing", "travel_duration"]
 
 
 @dataclass(frozen=True)
@@ -150,14 +150,30 @@ def _timed(path: np.ndarray, v: np.ndarray, dt: float, budget: _Budget | None = 
     return np.stack([np.interp(ts, t, path[:, j]) for j in range(path.shape[1])], axis=1)
 
 
+def travel_duration(distance: float, style: OperatorStyle) -> float:
+    """How long the person takes for a pen-up move over ``distance`` [m]: max(0.2 s,
+    1.8 d / ``style.travel_speed``) [s] (1.8: a minimum-jerk move's peak speed is 1.875 times
+    its mean, so its peak stays near the travel speed; 0.2 s: no move is quicker).
+
+    One rule for every pen-up move: between two strokes here, between two characters of a
+    planned text (:mod:`efb_pin.hierarchy.planned_text`, board space; :mod:`efb_pin.arc_text`,
+    joint space)."""
+    return max(0.2, 1.8 * float(distance) / style.travel_speed)
+
+
+def min_jerk_profile(duration: float, dt: float) -> np.ndarray:
+    """The minimum-jerk profile s(t) = 10 τ³ − 15 τ⁴ + 6 τ⁵ of a move lasting ``duration``
+    [s], sampled every ``dt`` [s] from 0 to 1, both ends included: (n,), n >= 2."""
+    n = max(2, int(round(duration / dt)) + 1)
+    s = np.linspace(0.0, 1.0, n)
+    return 10 * s**3 - 15 * s**4 + 6 * s**5
+
+
 def _min_jerk(p0: np.ndarray, p1: np.ndarray, duration: float, dt: float,
               budget: _Budget | None = None) -> np.ndarray:
     if budget is not None:
         budget.take(duration / dt + 2)
-    n = max(2, int(round(duration / dt)) + 1)
-    s = np.linspace(0.0, 1.0, n)
-    s = 10 * s**3 - 15 * s**4 + 6 * s**5
-    return p0 + (p1 - p0) * s[:, None]
+    return p0 + (p1 - p0) * min_jerk_profile(duration, dt)[:, None]
 
 
 @dataclass(frozen=True)
@@ -224,7 +240,7 @@ def plan_writing(
         start = np.array([stroke[0][0], stroke[0][1], lift])
         if i > 0:  # pen-up travel to the next stroke
             dist = np.linalg.norm(start - pos)
-            add(_min_jerk(pos, start, max(0.2, 1.8 * dist / style.travel_speed), dt, budget), False)
+            add(_min_jerk(pos, start, travel_duration(dist, style), dt, budget), False)
         down = np.array([stroke[0][0], stroke[0][1], -depth])
         add(_min_jerk(start, down, style.press_time, dt, budget), False)
         budget.take(2 * int(style.dwell / dt))
