@@ -204,3 +204,47 @@ def test_a_multi_character_training_validates_on_every_character(tmp_path, monke
     finally:
         for t in tasks:
             _MEMO.pop(str(cache.demonstrations_path(t.char, t.n_demos, t.seed)), None)
+
+
+def test_a_same_size_control_is_compared_with_both_other_sets():
+    """Three teaching sets — A (5 + 2), A+O+L (5 + 2 of each) and the same-size control, 21
+    demonstrations of A (15 + 6) — give the gains of A+O+L and of the control over A, and the
+    control against A+O+L (variety at equal data, read with the sign turned), each equal to
+    the made-up law's difference."""
+    level = {"A": 0.0, "A+O+L": 0.1, "A (15 train, 6 val)": 0.04}
+
+    def training(seed, label):
+        t = _training(seed, ("A", "O", "L") if label == "A+O+L" else ("A",))
+        if label.startswith("A ("):
+            t["data"] = {"char": "A", "n_demos": 21, "seed": 0}
+            t["n_val"] = 6
+        return t
+
+    docs = []
+    for label, lift in level.items():
+        for seed in (0, 1, 2):
+            for c in CHARS:
+                for run in (RUN_WO, RUN_W):
+                    iou = [0.2 + 0.01 * CHARS.index(c) + lift + 0.05 * run["feedback"]
+                           + 0.001 * seed + 0.002 * i for i in range(3)]
+                    docs.append({"training": training(seed, label), "character": c,
+                                 "recording": 100, "run": run,
+                                 "trials": [{"seed": 1000 + i, "iou_2mm": round(v, 6),
+                                             "iou_4mm": 0.5, "distance_mm": 1.0,
+                                             "angular_mse": 1e-4, "diverged": None}
+                                            for i, v in enumerate(iou)]})
+    assert {taught(d["training"]) for d in docs} == set(level)
+    tables = beyond.extra_tables("alphabet", docs, {})
+    title, md, rows = tables[-1]
+    head = rows[0]
+    ctl = "A (15 train, 6 val)"
+    want = {("A+O+L", ""): 0.1, (ctl, ""): 0.04, (ctl, "_over_A+O+L"): -0.06}
+    for (b, over), gain in want.items():
+        for fb in ("without", "with"):
+            col = head.index(f"gain_{b}{over}_{fb}_mean")
+            assert all(r[col] == pytest.approx(gain) for r in rows[1:]), (b, over, fb)
+    header = md.splitlines()[0]
+    assert f"| {ctl} − A+O+L w/o [95 % CI] |" in header
+    assert "| gain of A+O+L w/o [95 % CI] |" in header and f"| gain of {ctl} w/ [95 % CI] |" in header
+    # only the characters none of the sets was taught: A, O, L are left out
+    assert [r[0] for r in rows[1:]] == [c for c in CHARS if c not in "AOL"]

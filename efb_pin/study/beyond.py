@@ -169,10 +169,25 @@ def _teaching_rows(plain: list[dict], sets: list[str]):
             for fb in (False, True):
                 cell[(ts, fb)] = [d for d in plain if d["character"] == c
                                   and taught(d["training"]) == ts and _is_run(d["run"], fb)]
-        gains = {(ts, fb): paired_effect(cell[(sets[0], fb)], cell[(ts, fb)], "iou_2mm")
-                 for ts in sets[1:] for fb in (False, True)}
+        gains = {(a, b, fb): paired_effect(cell[(a, fb)], cell[(b, fb)], "iou_2mm")
+                 for a, b in _set_pairs(sets) for fb in (False, True)}
         out.append((c, cell, gains))
     return out
+
+
+def _set_pairs(sets: list[str]) -> list[tuple[str, str]]:
+    """Which teaching sets the table compares, (base, other): every later set against the
+    first, then every other pair in order, e.g. for A, A+O+L and a same-size control
+    "A (15 train, 6 val)": A+O+L − A, control − A, then control − A+O+L (variety against
+    data at equal size, read with the sign turned)."""
+    first = [(sets[0], b) for b in sets[1:]]
+    rest = [(sets[i], sets[j]) for i in range(1, len(sets)) for j in range(i + 1, len(sets))]
+    return first + rest
+
+
+def _gain_name(a: str, b: str, sets: list[str]) -> str:
+    """A gain column's name: ``gain of B`` against the first set, else ``B − A``."""
+    return f"gain of {b}" if a == sets[0] else f"{b} − {a}"
 
 
 def _is_run(run: dict, feedback: bool) -> bool:
@@ -184,12 +199,15 @@ def _is_run(run: dict, feedback: bool) -> bool:
 
 def _teaching_table(name: str, rows: list, sets: list[str]):
     head = ["char"] + [f"IoU 2 mm taught {ts}: w/o → w/" for ts in sets]
-    for ts in sets[1:]:
-        head += [f"gain of {ts} w/o [95 % CI]", f"gain of {ts} w/ [95 % CI]"]
+    pairs = _set_pairs(sets)
+    for a, b in pairs:
+        g = _gain_name(a, b, sets)
+        head += [f"{g} w/o [95 % CI]", f"{g} w/ [95 % CI]"]
     body = []
     csv_rows = [["character"] + [f"iou_2mm_{ts}_{'with' if fb else 'without'}"
                                  for ts in sets for fb in (False, True)]
-                + [f"gain_{ts}_{'with' if fb else 'without'}_{q}" for ts in sets[1:]
+                + [f"gain_{b}{'' if a == sets[0] else f'_over_{a}'}_"
+                   f"{'with' if fb else 'without'}_{q}" for a, b in pairs
                    for fb in (False, True) for q in ("mean", "ci_lo", "ci_hi", "better", "pairs")]]
     mean_rows = {ts: {fb: [] for fb in (False, True)} for ts in sets}
     for c, cell, gains in rows:
@@ -201,9 +219,9 @@ def _teaching_table(name: str, rows: list, sets: list[str]):
                     mean_rows[ts][fb].append(v)
             line.append(f"{'—' if i0 is None else f'{i0:.3f}'} → {'—' if i1 is None else f'{i1:.3f}'}")
             crow += [i0, i1]
-        for ts in sets[1:]:
+        for a, b in pairs:
             for fb in (False, True):
-                e = gains[(ts, fb)]
+                e = gains[(a, b, fb)]
                 line.append("—" if e["mean"] is None else
                             f"{e['mean']:+.3f} [{e['ci95'][0]:+.3f}, {e['ci95'][1]:+.3f}] "
                             f"({e['helped']} of {e['pairs']})")
@@ -213,9 +231,9 @@ def _teaching_table(name: str, rows: list, sets: list[str]):
     means = ["**mean**"] + [
         f"**{np.mean(mean_rows[ts][False]):.3f} → {np.mean(mean_rows[ts][True]):.3f}**"
         if mean_rows[ts][False] and mean_rows[ts][True] else "—" for ts in sets]
-    for ts in sets[1:]:
+    for a, b in pairs:
         for fb in (False, True):
-            vals = [g[(ts, fb)]["mean"] for _, _, g in rows if g[(ts, fb)]["mean"] is not None]
+            vals = [g[(a, b, fb)]["mean"] for _, _, g in rows if g[(a, b, fb)]["mean"] is not None]
             better = sum(v > 0 for v in vals)
             means.append(f"**{np.mean(vals):+.3f}** (higher on {better} of {len(vals)})"
                          if vals else "—")
@@ -238,7 +256,10 @@ def _teaching_figure(name: str, rows: list, sets: list[str]):
         for fb in (False, True):
             ys = [(_mean(r[1][(ts, fb)], "iou_2mm") or 0.0) for r in order]
             shade = 0.55 if not fb else 1.0
-            base = INK_RGB if ts == sets[-1] else REFERENCE_RGB
+            # the first set light red, the last black (two sets: as before), any between
+            # in the other colours
+            base = (REFERENCE_RGB if ts == sets[0] else INK_RGB if ts == sets[-1]
+                    else plots.OTHER_COLOURS[(sets.index(ts) - 1) % len(plots.OTHER_COLOURS)])
             ax.bar(xs - 0.4 + width * (k + 0.5), ys, width=width, color=base, alpha=shade,
                    label=f"taught {ts}, {'w/' if fb else 'w/o'} feedback")
             k += 1
