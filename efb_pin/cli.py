@@ -214,6 +214,9 @@ def _cmd_export(a) -> int:
     if a.format not in fits[source]:
         raise EfbPinError(f"--{source} exports as {' or '.join(fits[source])}, not "
                           f"--format {a.format} (formats: {', '.join(EXPORT_FORMATS)})")
+    if a.robot is not None and source != "checkpoint":
+        raise EfbPinError(f"--robot names the rig of a --checkpoint; --{source} exports "
+                          "what it holds")
     if source == "checkpoint":
         from .learning.onnx import export_onnx
         from .run_settings import FeedbackLaw, RunSettings, get_timing
@@ -226,7 +229,7 @@ def _cmd_export(a) -> int:
         settings = RunSettings(feedback=not a.no_feedback, reading=a.feedback_mode, law=law,
                                **timing)
         out = export_onnx(a.checkpoint, a.out, settings, overwrite=a.overwrite,
-                          allow_unfinished=a.allow_unfinished)
+                          allow_unfinished=a.allow_unfinished, robot=a.robot)
     elif source == "data":
         out = export_dataset(a.data, a.out, a.format, overwrite=a.overwrite)
     else:
@@ -361,6 +364,8 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--kd", type=float, default=law.kd, help="(onnx) derivative gain [s]")
     e.add_argument("--timing", default=None, choices=list(TIMINGS),
                    help="(onnx) the upper layer's timing recorded (default: the training's)")
+    add_robot_argument(e, help="(onnx) the rig whose URDF joint names the channels carry, for "
+                       "a checkpoint that does not record it (default: the checkpoint's)")
     e.set_defaults(func=_cmd_export)
 
     d = sub.add_parser("demo", help="the whole study for one character")

@@ -61,12 +61,13 @@ def check_demo_arguments(a) -> Path:
     return check_output_dir(out, False, DEMO_FILES, "demo folder")
 
 
-def add_robot_argument(p: argparse.ArgumentParser) -> None:
-    """``--robot NAME``: which rig's arm writes (the choices are the registered rigs)."""
+def add_robot_argument(p: argparse.ArgumentParser, help: str | None = None) -> None:
+    """``--robot NAME``: which rig's arm writes (the choices are the registered rigs);
+    ``help`` replaces the default help text."""
     from .dynamics.model import DEFAULT_RIG, rig_names
 
     p.add_argument("--robot", default=None, choices=list(rig_names()),
-                   help=f"the arm and its rig (default {DEFAULT_RIG})")
+                   help=help or f"the arm and its rig (default {DEFAULT_RIG})")
 
 
 def add_demo_arguments(p: argparse.ArgumentParser) -> None:

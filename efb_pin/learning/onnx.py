@@ -88,11 +88,25 @@ def need(module: str) -> Any:
         raise EfbPinError(f"{module} is not installed ({exc}); pip install 'efb_pin[onnx]'") from None
 
 
-def _channels(indices) -> list[dict]:
+def _rig(lower, robot=None):
+    """The rig ``lower`` was trained on: its sidecar's ``robot`` (written for every rig but
+    the default one, :func:`~efb_pin.learning.train.base_sidecar`; absent: the default rig),
+    or ``robot`` (a rig or its name) for a checkpoint that records none; both given and
+    different: :class:`InvalidInput` naming both."""
     from ..dynamics.model import get_rig
 
-    # the default rig's joint names: a checkpoint does not yet say which rig taught it
-    joints = get_rig().joint_names
+    recorded = lower.config.get("robot")
+    if robot is None:
+        return get_rig(recorded)
+    given = get_rig(robot)
+    if recorded is not None and recorded != given.name:
+        raise InvalidInput(f"the checkpoint was trained on the rig {recorded!r}, but "
+                           f"robot={given.name!r} was given")
+    return given
+
+
+def _channels(indices, joints: tuple[str, ...]) -> list[dict]:
+    """The channels ``indices`` of the state, ``joints`` the rig's URDF joint names J1..J7."""
     out = []
     for i in indices:
         q, joint = STATE_NAMES[i].split("_")
@@ -102,12 +116,13 @@ def _channels(indices) -> list[dict]:
     return out
 
 
-def controller_metadata(lower, settings: RunSettings | None = None) -> dict:
+def controller_metadata(lower, settings: RunSettings | None = None, robot=None) -> dict:
     """What a controller needs besides the graph, as one JSON-safe dict.
 
-    Keys: ``format``, ``version``, ``model`` (with ``hidden``, ``layers``), ``inputs`` and
-    ``outputs`` (name, shape, dtype, meaning, and for the state tensors their channels: name,
-    quantity, unit, the URDF joint name), ``recurrent_state`` (LSTM: names, shape, initial
+    Keys: ``format``, ``version``, ``robot`` (the rig's name), ``model`` (with ``hidden``,
+    ``layers``), ``inputs`` and ``outputs`` (name, shape, dtype, meaning, and for the state
+    tensors their channels: name, quantity, unit, the rig's URDF joint name),
+    ``recurrent_state`` (LSTM: names, shape, initial
     value zeros), ``normalizer`` (the folded statistics, for the feedback's scale),
     ``upper`` (content, channels, timing H and R in network steps and what the held target
     is), ``timing`` (control period, network period, stride, command mode), ``feedback``
@@ -117,12 +132,16 @@ def controller_metadata(lower, settings: RunSettings | None = None) -> dict:
 
     ``lower`` is a :class:`~efb_pin.learning.lower_layer.LowerLayer` (its ``config`` is the
     checkpoint sidecar); ``settings`` the run settings it is meant for (default: the
-    paper's, :class:`RunSettings()`).
+    paper's, :class:`RunSettings()`); ``robot`` the rig (or its name) for a checkpoint whose
+    sidecar names none (default: the sidecar's ``robot``, absent the default rig; a ``robot``
+    the sidecar contradicts is refused).
     """
     s = RunSettings() if settings is None else settings
     if not isinstance(s, RunSettings):
         raise InvalidInput(f"settings must be a RunSettings, got {type(s).__name__}")
     cfg = dict(lower.config)
+    rig = _rig(lower, robot)
+    joints = rig.joint_names
     recipe = lower.recipe or Recipe()
     timing = s.timing_for(lower)
     ch = list(lower.upper_channels)
@@ -132,20 +151,20 @@ def controller_metadata(lower, settings: RunSettings | None = None) -> dict:
     inputs = [
         {"name": "f_k", "shape": rows, "dtype": "float64",
          "meaning": "the follower's sensed state at this network step, physical units",
-         "channels": _channels(range(STATE_DIM))},
+         "channels": _channels(range(STATE_DIM), joints)},
         {"name": "f_upper", "shape": ["B", len(ch)], "dtype": "float64",
          "meaning": "the upper layer's held target plus the error feedback's correction "
                     "(see feedback), physical units",
-         "channels": _channels(ch)},
+         "channels": _channels(ch, joints)},
     ]
     outputs = [
         {"name": "f_hat", "shape": rows, "dtype": "float64",
          "meaning": "the predicted follower state one network step ahead (the error "
-                    "feedback's prediction)", "channels": _channels(range(STATE_DIM))},
+                    "feedback's prediction)", "channels": _channels(range(STATE_DIM), joints)},
         {"name": "l_hat", "shape": rows, "dtype": "float64",
          "meaning": "the predicted leader state one network step ahead: the follower's "
                     "command (theta, omega as position/velocity targets, tau as force target)",
-         "channels": _channels(range(STATE_DIM))},
+         "channels": _channels(range(STATE_DIM), joints)},
     ]
     state = None
     if kind == "lstm":
@@ -170,6 +189,7 @@ def controller_metadata(lower, settings: RunSettings | None = None) -> dict:
         "version": ONNX_VERSION,
         "opset": ONNX_OPSET,
         "exported_by": f"efb_pin {__version__}",
+        "robot": rig.name,
         "model": {"kind": kind, "hidden": int(model.hidden),
                   "layers": int(getattr(model, "layers", 4 if kind == "mlp" else 0)),
                   "d_in": int(model.d_in), "d_out": int(model.d_out)},
@@ -312,7 +332,7 @@ def _canonical_names(model) -> None:
 
 
 def export_onnx(lower_or_path, out: str | os.PathLike, settings: RunSettings | None = None,
-                overwrite: bool = False, allow_unfinished: bool = False) -> Path:
+                overwrite: bool = False, allow_unfinished: bool = False, robot=None) -> Path:
     """Write a lower layer as one self-contained ONNX file (see the module docstring).
 
     Args:
@@ -323,6 +343,9 @@ def export_onnx(lower_or_path, out: str | os.PathLike, settings: RunSettings | N
         settings: the run settings it is meant to be run with, recorded in the metadata
             (default: the paper's).
         allow_unfinished: as for :func:`~efb_pin.learning.checkpoint.load_lower_layer`.
+        robot: the rig (or its name) whose URDF joint names the channels carry, for a
+            checkpoint that does not record it (default: the checkpoint's ``robot``, absent
+            the default rig); one the checkpoint contradicts is refused before any export.
     Returns:
         The path written.
     """
@@ -336,17 +359,18 @@ def export_onnx(lower_or_path, out: str | os.PathLike, settings: RunSettings | N
     lower = lower_or_path
     if not isinstance(lower, LowerLayer):
         lower = load_lower_layer(lower_or_path, allow_unfinished=allow_unfinished)
-    write_bytes_atomic(p, onnx_bytes(lower, settings), overwrite)
+    _rig(lower, robot)  # a robot the checkpoint contradicts: refused before the export's work
+    write_bytes_atomic(p, onnx_bytes(lower, settings, robot), overwrite)
     return p
 
 
-def onnx_bytes(lower, settings: RunSettings | None = None) -> bytes:
+def onnx_bytes(lower, settings: RunSettings | None = None, robot=None) -> bytes:
     """The ONNX file :func:`export_onnx` writes for the
     :class:`~efb_pin.learning.lower_layer.LowerLayer` ``lower``, as bytes (e.g. for
-    :class:`OnnxLowerLayer` without a file)."""
+    :class:`OnnxLowerLayer` without a file); ``robot`` as for :func:`controller_metadata`."""
     onnx = need("onnx")
     need("onnxscript")  # the dynamo exporter's back end
-    meta = controller_metadata(lower, settings)
+    meta = controller_metadata(lower, settings, robot)
     model = onnx.load_from_string(_onnx_bytes(lower))
     _canonical_names(model)
     opsets = {o.domain: o.version for o in model.opset_import}

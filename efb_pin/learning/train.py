@@ -40,6 +40,7 @@ from .._io import PARTIAL_SUFFIX, StagedDir, atomic_path, check_output_dir, writ
 from .._progress import progress_bar
 from .._stop import check_stop
 from .._version import __version__, machine_info
+from ..dynamics.model import DEFAULT_RIG, Rig, rig_of_meta
 from ..recording import Demonstration
 from ..errors import InvalidInput, TrainingDiverged, check_choice
 from ..presets import Recipe
@@ -254,7 +255,19 @@ def check_training(train_demos, val_demos, model, upper, recipe, precision):
     autocast = _autocast(precision)
     check_choice("upper", upper, UPPER_CONTENTS)
     check_instance(recipe, "recipe", Recipe)
+    training_rig(train_demos, val_demos)  # one rig, or refused before any work
     return list(train_demos), list(val_demos), autocast
+
+
+def training_rig(train_demos: Sequence[Demonstration], val_demos: Sequence[Demonstration]) -> Rig:
+    """The rig every training and validation demonstration was recorded on (their
+    ``meta['robot']['name']``, :func:`~efb_pin.dynamics.model.rig_of_meta`), else
+    :class:`InvalidInput` naming the rigs found: a lower layer learns one arm's dynamics."""
+    rigs = {rig.name: rig for rig in (rig_of_meta(d.meta) for d in [*train_demos, *val_demos])}
+    if len(rigs) > 1:
+        raise InvalidInput(f"the training and validation demonstrations were recorded on "
+                           f"{len(rigs)} rigs {sorted(rigs)}; a lower layer is trained on one")
+    return next(iter(rigs.values()), rig_of_meta({}))
 
 
 def base_sidecar(model: str, upper: str, recipe: Recipe, seed: int, net: nn.Module,
@@ -262,7 +275,11 @@ def base_sidecar(model: str, upper: str, recipe: Recipe, seed: int, net: nn.Modu
                  val_demos: list, precision: str, extra: dict | None = None) -> dict:
     """The sidecar fields every checkpoint of one training shares (its identity, plus the
     machine): see :mod:`efb_pin.learning.checkpoint`. ``extra`` (e.g. ``{"batched": G}``)
-    is part of the identity."""
+    is part of the identity. ``robot``, the rig the demonstrations were recorded on
+    (:func:`training_rig`), is written only for a rig other than the default one, so that
+    the default rig's sidecars, run ids and store keys are those of before rigs existed; a
+    sidecar without it is the default rig's."""
+    rig = training_rig(train_demos, val_demos)
     return {
         "format": CHECKPOINT_FORMAT,
         "version": CHECKPOINT_VERSION,
@@ -285,6 +302,7 @@ def base_sidecar(model: str, upper: str, recipe: Recipe, seed: int, net: nn.Modu
         "torch_threads": torch.get_num_threads(),
         "training_version": TRAINING_VERSION,
         **({} if precision == "float32" else {"precision": precision}),
+        **({} if rig.name == DEFAULT_RIG else {"robot": rig.name}),
         **(extra or {}),
         "efb_pin_version": __version__,
         "torch_version": torch.__version__,
