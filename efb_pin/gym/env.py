@@ -18,9 +18,11 @@ Spaces (float64; every state is [θ, θ̇, τ] of the six used joints J1 J2 J4 J
 [rad, rad/s, N·m]):
 
 * action, ``Box((18,))``: l̂(j+1), the leader state the follower is steered toward. Bounds:
-  the joints' angle limits, ± the plant's divergence speed (50 rad/s), ± the servos' torque
-  limits. An action outside them is clipped; ``info["clipped"]`` counts the steps whose
-  action was.
+  the joints' angle limits, ± the plant's divergence speed (50 rad/s), ± the joints' torque
+  limits, of the robot given, else of the rig the recording was made on (its
+  ``meta['robot']``; a character's own recording is the default rig's), and set anew when
+  a reset's options change them. An action outside them is clipped; ``info["clipped"]``
+  counts the steps whose action was.
 * observation, ``Dict``: ``agent_pos`` (18,) the follower's state sensed at the network
   step (f_j); ``upper_target`` (18,) the upper layer's held target f_upper(k+10) (H and R
   from the settings, default the paper's 10, 10); ``upper_next`` (18,) its state one network
@@ -59,15 +61,14 @@ from gymnasium import spaces
 
 from ..collect import record_demonstration
 from ..dynamics.kinematics import pen_positions
-from ..dynamics.model import RobotModel
-from ..dynamics.model import load_rig
+from ..dynamics.model import RobotModel, get_rig
 from ..episode import BatchRecorder, follower_trials
 from ..errors import InvalidInput
 from ..evaluation.drawing import Canvas, ink_polylines, rasterize
 from ..evaluation.trials import trial_metrics
 from ..hierarchy.partner import LeaderCommand
 from ..hierarchy.runtime import AutonomousRun, recorded_run
-from ..hierarchy.trial import trial_setup
+from ..hierarchy.trial import recorded_rig, trial_setup
 from ..operator.characters import check_char
 from ..recording import Demonstration
 from ..run_settings import RunSettings
@@ -340,8 +341,8 @@ class CharacterWritingEnv(gymnasium.Env):
                         "settings": world_settings(settings, **world), "robot": robot,
                         "board": board, "gains": gains, "substeps": substeps}
         self._check_config(self.config)
-        robot_for_bounds = robot or load_rig()  # the default rig unless told
-        self.action_space = action_space(robot_for_bounds)
+        self._bounds = None
+        self._set_bounds(self.config)
         self.observation_space = observation_space(self.pen)
         self.trials: WritingTrials | None = None
         self._clipped = 0
@@ -353,6 +354,20 @@ class CharacterWritingEnv(gymnasium.Env):
         elif not isinstance(c["recording"], Demonstration):
             raise InvalidInput(f"recording must be a Demonstration, got "
                                f"{type(c['recording']).__name__}")
+
+    def _set_bounds(self, c: dict) -> None:
+        """The action space of the robot given, else of the model of the recording's rig, as
+        the trials' (:func:`~efb_pin.hierarchy.trial.trial_setup`); built anew only when that
+        robot or rig changes. A character's own recording is made on the default rig
+        (:func:`_recorded`): its rig is known without recording it."""
+        if c["robot"] is not None:
+            source = c["robot"]
+        else:
+            source = recorded_rig(c["recording"]) if c["recording"] is not None else get_rig()
+        if source is not self._bounds:
+            robot = source if isinstance(source, RobotModel) else source.load()
+            self.action_space = action_space(robot)
+            self._bounds = source
 
     def recording(self) -> Demonstration:
         """The upper layer's recording of the coming episodes."""
@@ -378,6 +393,7 @@ class CharacterWritingEnv(gymnasium.Env):
         if "character" in options and "recording" not in options:
             c["recording"] = None  # a character asks for its own recording
         self._check_config(c)
+        self._set_bounds(c)  # a recording of another rig, or another robot: its limits
         self.config = c
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):

@@ -26,12 +26,11 @@ import numpy as np
 from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
-from ..dynamics.model import load_rig
 from ..errors import InvalidInput
 from ..run_settings import RunSettings
 from ..state import STATE_DIM
 from .env import (METRIC_KEYS, SUCCESS_IOU, UPPER_INDEX, CharacterWritingEnv, WritingTrials,
-                  action_space, is_success, observation_space, world_settings)
+                  is_success, observation_space, world_settings)
 
 __all__ = ["CharacterWritingVectorEnv"]
 
@@ -64,7 +63,8 @@ class CharacterWritingVectorEnv(gymnasium.vector.VectorEnv):
                                         substeps, pen, render_mode, success_iou, metrics)
         self.render_mode = render_mode
         self.aba = aba
-        self.single_action_space = action_space(robot or load_rig())
+        # the robot's limits, else the recording's rig's (the single env's)
+        self.single_action_space = self._env.action_space
         self.single_observation_space = observation_space(bool(pen))
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
@@ -92,6 +92,9 @@ class CharacterWritingVectorEnv(gymnasium.vector.VectorEnv):
                 seeds = [int(s) for s in self.np_random.integers(2**31, size=self.num_envs)]
         if options:
             self._env.configure(options)
+            if self._env.action_space is not self.single_action_space:  # another rig's
+                self.single_action_space = self._env.action_space
+                self.action_space = batch_space(self.single_action_space, self.num_envs)
         c = self._env.config
         self.trials = WritingTrials(self._env.recording(), c["settings"], seeds, c["robot"],
                                     c["board"], c["gains"], c["substeps"], self._env.pen,
