@@ -1,9 +1,11 @@
 """Meshcat views of the arm, the whiteboard and the ink.
 
 :func:`show` builds a meshcat scene with Pinocchio's
-:class:`~pinocchio.visualize.MeshcatVisualizer` from the URDF's visual primitives, adds the
-board as a thin box and the ink as black line segments on its surface (optionally the upper
-layer's planned path in light red), and animates a joint trajectory at a display frame rate.
+:class:`~pinocchio.visualize.MeshcatVisualizer` from the URDF's visual geometry (primitives
+as they are, ``package://`` mesh files as meshcat mesh objects, their packages found beside
+the URDF), adds the board as a thin box and the ink as black line segments on its surface
+(optionally the upper layer's planned path in light red), and animates a joint trajectory at
+a display frame rate.
 
 The scene is kept by an in-process recorder that plays the part of meshcat's server window:
 it stores the latest command for every scene node and writes the static, offline HTML page
@@ -16,6 +18,7 @@ from __future__ import annotations
 
 import base64
 import json
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -233,6 +236,26 @@ def _board_pose(board: Whiteboard) -> np.ndarray:
     return T
 
 
+def _package_dirs(urdf_path: str | Path) -> list[str]:
+    """The folders under which a URDF's ``package://NAME/...`` files are found: for every
+    NAME, the parent of the nearest folder above the URDF that is called NAME (a ROS package
+    keeps its URDF inside it: ``<dir>/NAME/.../x.urdf``, whether installed by ROS or, like
+    example-robot-data's, unpacked from a wheel, where the rig's URDF is found through the
+    installed distribution). Empty for a URDF of primitives only; a NAME not found above
+    the URDF is left to Pinocchio's own search (``ROS_PACKAGE_PATH``)."""
+    path = Path(urdf_path).resolve()
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InvalidInput(f"cannot read the URDF {path}: {exc}") from exc
+    found: list[str] = []
+    for name in sorted(set(re.findall(r"package://([^/\"']+)/", text))):
+        root = next((d for d in path.parents if d.name == name), None)
+        if root is not None and str(root.parent) not in found:
+            found.append(str(root.parent))
+    return found
+
+
 def _points(p: np.ndarray) -> mg.PointsGeometry:
     return mg.PointsGeometry(position=np.ascontiguousarray(p, dtype=np.float32).T)
 
@@ -254,7 +277,8 @@ def show(
     """Show the arm (animated along ``q_traj``), the board and the ink in meshcat.
 
     Args:
-        robot: The robot; its URDF's ``<visual>`` primitives are drawn.
+        robot: The robot; its URDF's ``<visual>`` geometry is drawn (primitives, and mesh
+            files: DAE, STL or OBJ).
         q_traj: Joint trajectory [rad], (T, nq), sampled every ``dt``; None shows the
             reference pose.
         board: The whiteboard, drawn as a thin box whose top face is the writing surface.
@@ -269,8 +293,9 @@ def show(
         open_server: Also start meshcat's server on localhost and send it the scene; the
             returned scene's ``url`` is its address. No browser is opened.
         fps: Display frame rate of the animation: ``q_traj`` is sub-sampled to it.
-        package_dirs: Where ``package://`` meshes of a URDF are looked up (not needed for
-            a URDF of primitives only).
+        package_dirs: More folders where ``package://`` meshes of the URDF are looked up,
+            searched first (then those found beside the URDF: the parent of the folder
+            called NAME above it, for every ``package://NAME/``).
 
     Returns:
         A :class:`MeshcatScene` (call ``close()`` to stop the server).
@@ -297,9 +322,16 @@ def show(
         upper_xy = check_array(upper_xy, "upper_xy (board coordinates [m])", ("M", 2))
     out_path = check_writable(html_path, overwrite) if html_path is not None else None
 
+    dirs = [*(package_dirs or []), *_package_dirs(robot.urdf_path)]
     try:
+        # Pinocchio finds the meshes; MeshcatVisualizer sends each file whole as meshcat's
+        # DAE / STL / OBJ object. The visual meshes, not the far coarser collision STLs: a
+        # Panda's visual DAEs are 10.5 MB, its static page 15 MB, which a browser opens.
+        # A locked joint's links (a gripper's fingers) are fixed to their parent's frame in
+        # the reduced model, so they are drawn where the lock holds them.
         visual_model = pin.buildGeomFromUrdf(
-            robot.model, str(robot.urdf_path), pin.GeometryType.VISUAL, package_dirs=package_dirs
+            robot.model, str(robot.urdf_path), pin.GeometryType.VISUAL,
+            package_dirs=dirs or None,
         )
     except Exception as exc:
         raise InvalidInput(f"cannot build the visual model of {robot.urdf_path}: {exc}") from exc
