@@ -208,16 +208,25 @@ def _running_in_group(pgid: int) -> list[int]:
 def test_a_sigterm_stops_the_study_within_2_s_and_keeps_what_it_finished(smoke, tmp_path):
     """The first SIGTERM (to the main process only, as `timeout` sends it) ends the study
     within 2 s even while a training runs — its workers are ended, not awaited — and every
-    task that finished stays in the store: the rerun redoes none of them."""
+    task that finished stays in the store: the rerun redoes none of them. With
+    --save-layers, a layer whose training finished is saved before the study ends (here:
+    while another training still runs), so the stopped study keeps it."""
     store_ref, out_ref, _ = smoke
-    store, out = tmp_path / "store", tmp_path / "out"
+    store, out, layers = tmp_path / "store", tmp_path / "out", tmp_path / "layers"
     _seed_store(store_ref, store)
-    proc = _study(store, out)
+    proc = _study(store, out, "--save-layers", str(layers))
     deadline = time.time() + 300
     while time.time() < deadline and not (list((store / "eval").glob("*.json"))
-                                          and list(store.glob("lower_*.partial"))):
+                                          and list(store.glob("lower_*.partial"))
+                                          and list(layers.glob("*/cell.json"))):
         time.sleep(0.2)
         assert proc.poll() is None, proc.communicate()[0]
+    def whole_cells():  # a cell folder is published whole (staged, then renamed)
+        return sorted(p.parent.name for p in layers.glob("*/cell.json"))
+
+    saved_early = whole_cells()
+    assert 1 <= len(saved_early) < 3 and list(store.glob("lower_*.partial")), \
+        "no layer was saved while a training still ran"
     finished = {p: p.stat().st_mtime_ns for p in (store / "eval").glob("*.json")}
     t0 = time.perf_counter()
     proc.send_signal(signal.SIGTERM)
@@ -231,10 +240,12 @@ def test_a_sigterm_stops_the_study_within_2_s_and_keeps_what_it_finished(smoke, 
     time.sleep(1.0)
     assert _running_in_group(proc.pid) == [], "a worker of the study is still running"
 
-    _finish(_study(store, out))
+    assert whole_cells() == saved_early  # (a copy the kill cut short stays .partial)
+    log = _finish(_study(store, out, "--save-layers", str(layers)))
     for p, mtime in finished.items():
         assert p.stat().st_mtime_ns == mtime, f"{p.relative_to(store)} was evaluated again"
     assert _result_files(out) == _result_files(out_ref)
+    assert len(whole_cells()) == 3 and f"saved {3 - len(saved_early)} lower layers" in log
 
 
 @pytest.mark.integration

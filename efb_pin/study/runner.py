@@ -21,6 +21,7 @@ local and the Ray executor give bit-identical files (a test checks it).
 from __future__ import annotations
 
 import json
+import math
 import os
 import time
 from collections import defaultdict
@@ -249,7 +250,9 @@ def run(
     leaves the report of what it finished. ``layers`` is a folder of committed lower layers
     (:mod:`.layers`): those the store lacks are checked and installed first, so that with
     ``train=False`` a committed result is re-evaluated without training; ``save_layers``
-    a folder into which the study's trained lower layers are copied at the end.
+    a folder into which the study's trained lower layers are copied as they finish (with
+    the local executor: when an evaluation after the training finishes, at most once a
+    minute) and at the end, so that a stopped study keeps the layers it trained.
     Returns ``{"plan": Plan, "docs": {eval key: document}, "missing": [...], "timings": {...}}``.
     """
     check_choice("executor", executor, EXECUTORS)
@@ -286,7 +289,23 @@ def run(
     # intermediate ones are written at most every 60 s and never take over 10 % of a core
     last_write = [time.perf_counter(), 0.0]
 
+    # lower layers saved into save_layers so far: each as soon as an evaluation after its
+    # training finishes (at most once a minute, local executor), so that a study stopped
+    # half-way (a session's end, a SIGTERM) keeps every layer it trained; the rest at the end
+    saved: list[str] = []
+    last_save = [-math.inf]
+
+    def save_finished_layers(final: bool) -> None:
+        if save_layers is None or (not final and time.perf_counter() - last_save[0] < 60.0):
+            return
+        from .layers import save_layers as save
+
+        saved.extend(save(plan, save_layers))
+        last_save[0] = time.perf_counter()
+
     def outputs(final: bool, stage_seconds=None) -> dict | None:
+        if not final:
+            save_finished_layers(False)
         now = time.perf_counter()
         if not final and not (report and now - last_write[0] > max(60.0, 10 * last_write[1])):
             return None
@@ -314,9 +333,8 @@ def run(
     _update_rates(measured)
     res = outputs(True, stage_seconds)
     if save_layers is not None:
-        from .layers import save_layers as save
-
-        res["timings"]["saved_layers"] = save(plan, save_layers)
+        save_finished_layers(True)
+        res["timings"]["saved_layers"] = saved
     return res
 
 
