@@ -75,7 +75,8 @@ def test_studies_without_the_option_expand_to_the_tasks_they_did_before(name):
 
 @pytest.mark.parametrize("study, spec", [("paper", "paper"), ("alphabet", "alphabet.toml"),
                                          ("faults", "faults.toml"),
-                                         ("feedback-laws", "feedback_laws.toml")])
+                                         ("feedback-laws", "feedback_laws.toml"),
+                                         ("panda", "panda.toml")])
 def test_the_committed_spec_files_are_the_specs_dicts(study, spec):
     """results/spec.json of every committed study is still what its spec writes (no
     ``uppers`` key appears where the option is not used)."""
