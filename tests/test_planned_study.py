@@ -13,6 +13,7 @@ import json
 import os
 import subprocess
 import sys
+from dataclasses import replace
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -64,13 +65,37 @@ PINNED_PLANS = {
 }
 
 
+def _without_the_same_size_control(spec: StudySpec) -> StudySpec:
+    """studies/alphabet.toml before its wider part got its third teaching set (issue 21)."""
+    parts = tuple(replace(p, train_sets=p.train_sets[:2]) if p.name == "wider" else p
+                  for p in spec.parts)
+    return replace(spec, parts=parts)
+
+
 @pytest.mark.parametrize("name", sorted(PINNED_PLANS))
 def test_studies_without_the_option_expand_to_the_tasks_they_did_before(name):
     spec = PRESETS[name] if name in PRESETS else load_spec(path=ROOT / name)
+    if name == "studies/alphabet.toml":
+        spec = _without_the_same_size_control(spec)
     assert _plan_digest(spec) == PINNED_PLANS[name]
     plan = expand(spec)
     assert plan.planned == [] and plan.data_tasks() == [*plan.collects, *plan.records]
     assert all(isinstance(ev.record, RecordTask) and not ev.planned for ev in plan.evals)
+
+
+def test_the_same_size_control_only_adds_its_own_tasks():
+    """The alphabet spec with its same-size control: every task of the spec without it is
+    still there, unchanged (pinned above); the control adds 3 trainings and 108 evaluations
+    (the wider part's characters x 3 seeds x without / with) and nothing else."""
+    spec = load_spec(path=ROOT / "studies" / "alphabet.toml")
+    before, after = expand(_without_the_same_size_control(spec)), expand(spec)
+    for kind in ("collects", "records", "trains", "evals"):
+        assert set(getattr(before, kind)) <= set(getattr(after, kind))
+    new_trains = [t for t in after.trains if t not in set(before.trains)]
+    assert len(new_trains) == 3 and all("(15 train, 6 val)" in t.label for t in new_trains)
+    assert len(after.evals) - len(before.evals) == 36 * 3 * 2
+    assert _plan_digest(spec) == (
+        "ad3728d0765e63b9dd78358fde21c2c89157cd39fe90c9668dad76d3ec1e18a6", 700)
 
 
 @pytest.mark.parametrize("study, spec", [("paper", "paper"), ("alphabet", "alphabet.toml"),
