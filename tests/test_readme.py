@@ -196,6 +196,10 @@ def _speed_quotes(root: Path) -> dict[str, list[str]]:
     stages = json.loads(_read(speed / "bench_demo_stages_xeon.json"))
     avx2 = json.loads(_read(speed / "bench_demo_stages_xeon_avx2_200epochs.json"))
     learn = json.loads(_read(speed / "bench_learning_xeon.json"))
+    alt = json.loads(_read(speed / "epoch_alternatives_xeon.json"))
+    alt2 = json.loads(_read(speed / "epoch_alternatives_xeon_avx2_emulated.json"))
+    assert alt["torch_capability"] == "AVX512" and alt2["torch_capability"] == "AVX2"
+    assert alt["machine"]["env"] == {} and alt2["machine"]["env"]  # native / emulated
     assert e2e["end_to_end"] and e2e["epochs"] == stages["epochs"] == 1000
     assert avx2["torch_capability"] == "AVX2" and avx2["epochs"] == 200
     assert not e2e["met"] and not stages["met"]
@@ -211,7 +215,13 @@ def _speed_quotes(root: Path) -> dict[str, list[str]]:
         # the prose around the table and in the known limitations, rounded
         f"why the training takes {stages['train_over_floor']:.1f}× it",
         f"trains at {stages['train_over_floor']:.1f}× the epoch's matrix products",
+        f"reach at best {alt['over_floor']['chunked_1024']:.2f}× its floor "
+        f"({alt2['over_floor']['chunked_2048']:.2f}× with AVX2 kernels)",
     ]
+
+    def row(way):  # docs/speed.md's table of the ways, native | AVX2 emulated
+        return " | ".join(f"{d['epoch_ms'][way]:.1f} ms = {d['over_floor'][way]:.2f}×"
+                          for d in (alt, alt2))
     speed_md = [
         f"{learn['wall_s']['float32']:.1f} s, {learn['epoch_ms']:.0f} ms/epoch, "
         f"{learn['epoch_over_floor']:.2f}× its floor at the recipe's own shapes "
@@ -219,6 +229,16 @@ def _speed_quotes(root: Path) -> dict[str, list[str]]:
         f"bfloat16 {learn['wall_s']['bfloat16']:.1f} s, {learn['speedup_bf16']:.2f}× faster",
         f"The training runs at {stages['train_over_floor']:.1f}× it",
         f"why its training takes {stages['train_over_floor']:.1f}× its floor",
+        f"| {alt['floor_epoch_ms']:.1f} ms | {alt2['floor_epoch_ms']:.1f} ms |",
+        f"the training's own loop | {row('eager')} |",
+        f"stay in the 2 MB L2) | **{row('chunked_1024').split(' | ')[0]}** | "
+        f"{row('chunked_1024').split(' | ')[1]} |",
+        f"| 1024: {alt['over_floor']['chunked_1024']:.2f}× | "
+        f"2048: {alt2['epoch_ms']['chunked_2048']:.1f} ms = "
+        f"{alt2['over_floor']['chunked_2048']:.2f}× |",
+        f"(`mkldnn._linear_pointwise`) | {row('onednn_fused')} |",
+        f"forward + backward | {row('compiled')} |",
+        f"**The best of them, chunking, is {alt['over_floor']['chunked_1024']:.2f}× the floor.**",
     ]
     return {"README.md": readme, "docs/speed.md": speed_md}
 
