@@ -162,7 +162,7 @@ def _cmd_study(a) -> int:
                          "the study without redoing them")
     res = run(spec, a.out, executor=a.executor, workers=a.workers, ray_address=a.ray_address,
               progress=not a.quiet, train=not a.no_train, layers=a.layers,
-              save_layers=a.save_layers)
+              save_layers=a.save_layers, trainings_first=a.trainings_first)
     t = res["timings"]
     if t.get("installed_layers"):
         print(f"installed {len(t['installed_layers'])} committed lower layers from {a.layers}")
@@ -418,6 +418,10 @@ def build_parser() -> argparse.ArgumentParser:
                     "those it lacks, each checked against this machine's demonstrations, "
                     "before anything runs; with --no-train a committed result is "
                     "re-evaluated without training")
+    st.add_argument("--trainings-first", action="store_true",
+                    help="start every training before any evaluation (local executor), for "
+                    "a run that may be cut short: with --save-layers each trained layer is "
+                    "kept as it finishes")
     st.add_argument("--save-layers", default=None, metavar="DIR",
                     help="after the study, copy its trained lower layers into DIR (one "
                     "folder per study cell, what --layers reads)")

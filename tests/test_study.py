@@ -482,3 +482,65 @@ def test_bad_layer_folders_are_refused_before_any_work(tmp_path):
     with pytest.raises(InvalidInput, match=r"--save-layers .*file exists and is not a folder"):
         run(PRESETS["smoke"], tmp_path / "out", save_layers=f)
     assert not (tmp_path / "out").exists()
+
+
+class _InlinePool:
+    """A stand-in for the study's process pool: runs nothing, records what was submitted
+    in order, and finishes each task at once (a training ``seconds`` long)."""
+
+    def __init__(self, *a, **k):
+        self.order = []
+        _InlinePool.last = self
+
+    def submit(self, fn, task, store):
+        from concurrent.futures import Future
+
+        self.order.append(task)
+        f = Future()
+        f.set_result({"task": task, "result": {}, "seconds": 0.0})
+        return f
+
+    def shutdown(self, *a, **k):
+        pass
+
+
+@pytest.mark.parametrize("trainings_first", [False, True])
+def test_trainings_first_starts_every_training_before_an_evaluation(tmp_path, monkeypatch,
+                                                                    trainings_first):
+    """The local executor's order: by default the evaluations of what is trained run before
+    any training starts; with ``trainings_first`` every training (longest first) starts
+    before the first evaluation, and the hook that saves layers runs after each training."""
+    from efb_pin.study import runner
+    from efb_pin.study.tasks import EvalTask, TrainTask
+
+    monkeypatch.setenv("EFB_PIN_CACHE", str(tmp_path / "store"))
+    monkeypatch.setattr(runner, "ProcessPoolExecutor", _InlinePool)
+    plan = expand(PRESETS["smoke"])
+    done_train = plan.trains[0]  # one training as if already in the store
+    monkeypatch.setattr(TrainTask, "done", lambda self: self is done_train)
+    monkeypatch.setattr(EvalTask, "done", lambda self: False)
+    for kind in ("CollectTask", "RecordTask", "PlannedUpperTask"):
+        monkeypatch.setattr(getattr(runner, kind), "done", lambda self: True)
+    saves = []
+    runner._run_local(plan, str(tmp_path / "store"), 1, False, True,
+                      trainings_first=trainings_first, trained=lambda: saves.append(1))
+    order = _InlinePool.last.order
+    kinds = ["train" if isinstance(t, TrainTask) else "eval" for t in order]
+    n_trains = len(plan.trains) - 1
+    assert kinds.count("train") == n_trains and len(saves) == n_trains
+    assert kinds.count("eval") == len(plan.evals)
+    first_train = kinds.index("train")
+    if trainings_first:
+        assert kinds[:n_trains] == ["train"] * n_trains
+        est = [runner.estimate(t, runner._rates()) for t in order[:n_trains]]
+        assert est == sorted(est, reverse=True)  # longest first
+    else:  # the trained cell's evaluations come before any training
+        ready = [ev for ev in plan.evals if ev.train is done_train]
+        assert ready and first_train == len(ready)
+
+
+def test_trainings_first_is_refused_on_ray(tmp_path):
+    from efb_pin.study.runner import run
+
+    with pytest.raises(InvalidInput, match="trainings_first.*executor='ray'"):
+        run(PRESETS["smoke"], tmp_path / "out", executor="ray", trainings_first=True)

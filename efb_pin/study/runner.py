@@ -239,6 +239,7 @@ def run(
     train: bool = True,
     layers: str | os.PathLike | None = None,
     save_layers: str | os.PathLike | None = None,
+    trainings_first: bool = False,
 ) -> dict:
     """Run ``spec`` and write its results, tables, figures and report into ``out``.
 
@@ -252,12 +253,21 @@ def run(
     ``train=False`` a committed result is re-evaluated without training; ``save_layers``
     a folder into which the study's trained lower layers are copied as they finish (with
     the local executor: when an evaluation after the training finishes, at most once a
-    minute) and at the end, so that a stopped study keeps the layers it trained.
+    minute; and as soon as a training finishes) and at the end, so that a stopped study
+    keeps the layers it trained. The local executor runs the evaluations of what is already
+    trained before it starts a training (their results are what a user reads first);
+    ``trainings_first=True`` starts every training first instead, longest first, and
+    evaluates in the slots the trainings leave, for a run that may be cut short (a session,
+    a preemptible machine): the trainings are the part that costs hours to redo, and with
+    ``save_layers`` each is kept as it finishes.
     Returns ``{"plan": Plan, "docs": {eval key: document}, "missing": [...], "timings": {...}}``.
     """
     check_choice("executor", executor, EXECUTORS)
     if executor == "ray" and ray_address:
         check_ray_address(ray_address)  # before any work: Ray itself retries for minutes
+    if trainings_first and executor != "local":
+        raise InvalidInput(f"trainings_first=True orders the local executor's tasks; "
+                           f"executor={executor!r} schedules its own (use executor='local')")
     if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
         raise InvalidInput(f"workers={workers!r} must be an int >= 1")
     out = Path(out)
@@ -326,7 +336,8 @@ def run(
     measured_box: dict = {}
     if executor == "local":
         stage_seconds, measured = _run_local(plan, store, workers, progress, train, outputs,
-                                             measured_box)
+                                             measured_box, trainings_first,
+                                             lambda: save_finished_layers(True))
     else:
         stage_seconds, measured = _run_ray(plan, store, workers, ray_address, progress, train)
         measured_box["m"] = measured
@@ -465,7 +476,8 @@ class _Progress:
 
 
 def _run_local(plan: Plan, store: str, workers: int, progress: bool, train: bool = True,
-               outputs=None, measured_box=None):
+               outputs=None, measured_box=None, trainings_first: bool = False,
+               trained=None):
     import multiprocessing as mp
 
     measured = defaultdict(list)
@@ -502,6 +514,8 @@ def _run_local(plan: Plan, store: str, workers: int, progress: bool, train: bool
                         on_done(task)
                     if isinstance(task, EvalTask) and outputs is not None:
                         outputs(False, stage_seconds)
+                    elif isinstance(task, TrainTask) and trained is not None:
+                        trained()  # its layer saved now: the next event may be an hour away
                 if not until_empty and done:
                     return
 
@@ -524,14 +538,20 @@ def _run_local(plan: Plan, store: str, workers: int, progress: bool, train: bool
             if isinstance(task, TrainTask):
                 ready.extend(ev for ev in evals_of[task] if not ev.done())
 
-        while pending_trains or ready or running:
-            # evaluations first: they take seconds and their results are what users read
-            while ready and len(running) < workers:
-                submit(ready.pop(0))
+        def start_trainings():
             n_train = sum(isinstance(t, TrainTask) for t in running.values())
             while pending_trains and n_train < max_trainings and len(running) < workers:
                 submit(pending_trains.pop(0))
                 n_train += 1
+
+        while pending_trains or ready or running:
+            # by default evaluations first: they take seconds and their results are what
+            # users read; trainings_first: the hours of training before anything else
+            if trainings_first:
+                start_trainings()
+            while ready and len(running) < workers:
+                submit(ready.pop(0))
+            start_trainings()
             if running:
                 drain(False, after)
     except KeyboardInterrupt:
