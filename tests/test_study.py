@@ -148,6 +148,14 @@ def test_smoke_writes_every_output(smoke):
         assert (out / "figures" / f"{fig}.svg").stat().st_size > 0
     html = (out / "report.html").read_text()
     assert "main: mean ± std" in html and html.count("data:image/png;base64,") >= 6
+    # the dry run's estimate at the start (an empty store: every task to do) beside the time
+    timings = json.loads((out / "results" / "timings.json").read_text())
+    est, plan = timings["estimate"], expand(PRESETS["smoke"])
+    assert est["to_do"] == {"collect": len(plan.collects), "record": len(plan.records),
+                            "train": len(plan.trains), "eval": len(plan.evals)}
+    assert est["task_seconds"] > 0 and est["wall_seconds"] * est["workers"] == \
+        pytest.approx(est["task_seconds"], abs=0.2)
+    assert timings["wall_seconds"] > 0
 
 
 def _seed_store(src: Path, dst: Path) -> None:
@@ -544,3 +552,15 @@ def test_trainings_first_is_refused_on_ray(tmp_path):
 
     with pytest.raises(InvalidInput, match="trainings_first.*executor='ray'"):
         run(PRESETS["smoke"], tmp_path / "out", executor="ray", trainings_first=True)
+
+
+def test_the_dry_run_prints_the_estimate_a_study_records_at_its_start(tmp_path, monkeypatch):
+    from efb_pin.study.runner import dry_run, remaining
+
+    monkeypatch.setenv("EFB_PIN_CACHE", str(tmp_path))  # an empty store: everything to do
+    plan = expand(PRESETS["smoke"])
+    r = remaining(plan)
+    assert r["counts"]["train"] == [0, len(plan.trains)]
+    assert r["task_seconds"] > 0 and r["wall_seconds"] == r["task_seconds"] / r["workers"]
+    assert (f"~{r['task_seconds'] / 60:.1f} min of task time, ~{r['wall_seconds'] / 60:.1f} "
+            f"min on {r['workers']} processes") in dry_run(plan)

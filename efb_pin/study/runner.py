@@ -171,10 +171,14 @@ def estimate(task, rates: dict) -> float:
     return rates["eval_per_trial"] * task.trials * (1 + 0.3 * (passes - 1))
 
 
-def dry_run(plan: Plan) -> str:
-    """A listing of every task, whether the store has it, and the remaining time."""
+def remaining(plan: Plan, workers: int | None = None) -> dict:
+    """What the store still lacks of ``plan`` and how long it should take: ``{"tasks":
+    [(task, done)], "counts": {kind: [done, to do]}, "task_seconds", "wall_seconds" (task
+    time over ``workers`` processes, default every core), "workers", "rates"}``. The dry run
+    prints it; a study records it at its start (``timings.json``: ``estimate``), so that
+    the measured time stands beside the estimate it was given."""
     rates = _rates()
-    lines, todo = [], 0.0
+    tasks, todo = [], 0.0
     counts = defaultdict(lambda: [0, 0])
     for t in plan.all_tasks():
         done = t.done()
@@ -182,9 +186,18 @@ def dry_run(plan: Plan) -> str:
         counts[kind][0 if done else 1] += 1
         if not done:
             todo += estimate(t, rates)
-        lines.append(f"{'done' if done else 'todo'}  {t.label}")
-    summary = ", ".join(f"{k}: {d} done / {n} to do" for k, (d, n) in counts.items())
-    workers = os.cpu_count() or 1
+        tasks.append((t, done))
+    workers = workers or os.cpu_count() or 1
+    return {"tasks": tasks, "counts": dict(counts), "task_seconds": todo,
+            "wall_seconds": todo / workers, "workers": workers, "rates": rates}
+
+
+def dry_run(plan: Plan) -> str:
+    """A listing of every task, whether the store has it, and the remaining time."""
+    r = remaining(plan)
+    lines = [f"{'done' if done else 'todo'}  {t.label}" for t, done in r["tasks"]]
+    summary = ", ".join(f"{k}: {d} done / {n} to do" for k, (d, n) in r["counts"].items())
+    todo, workers, rates = r["task_seconds"], r["workers"], r["rates"]
     lines.append(f"# {summary}")
     lines.append(f"# remaining: ~{todo / 60:.1f} min of task time, ~{todo / 60 / workers:.1f} min "
                  f"on {workers} processes (rates: {json.dumps(rates)})")
@@ -293,6 +306,11 @@ def run(
         installed = [{"cell": i.cell, "match": i.match,
                       "normalizer_difference": i.normalizer_difference}
                      for i in install_layers(plan, layers)]
+    start = remaining(plan, workers)  # the dry run's estimate, kept beside the measured time
+    estimate_at_start = {"task_seconds": round(start["task_seconds"], 1),
+                         "wall_seconds": round(start["wall_seconds"], 1),
+                         "workers": workers, "rates": start["rates"],
+                         "to_do": {k: n for k, (_, n) in start["counts"].items()}}
     rate = matmul_rate(spec.train_threads)  # the training floor's rate, measured first
     # [time of the last write, how long it took]: the outputs of a big study (figures of
     # 36 characters, hundreds of evaluations read back) take a while to write, so the
@@ -324,6 +342,7 @@ def run(
         timings = {"stages": dict(stage_seconds or {}),
                    "wall_seconds": now - t_start,
                    "executor": executor, "workers": workers, "complete": not missing,
+                   "estimate": estimate_at_start,
                    "training": _training_floor(measured_box.get("m", {}), rate),
                    **({"installed_layers": installed} if installed else {})}
         if report:
