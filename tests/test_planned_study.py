@@ -348,6 +348,47 @@ def test_planned_tables_from_the_documents_alone(docs):
     assert extra_tables("p", [d for d in docs if "upper" not in d], {}) == []
 
 
+def test_every_layer_is_set_against_the_papers_design(docs):
+    """The follow-up paper's claim needs each (network, content, upper layer, feedback) set
+    against the paper's design (MLP, [theta, dtheta, tau], replayed, with feedback): the
+    difference of (seed, character) cluster means, recomputed here from the trials."""
+    from efb_pin.study.beyond import cluster_difference
+
+    tables = extra_tables("p", docs, {})
+    rows = _rows(_table(tables, "p: every lower layer and upper layer against the paper's")[1])
+    assert len(rows) - 1 == 2 * 2 * 2 * 2  # networks x contents x uppers x without / with
+    (ref,) = [r for r in rows[1:] if r[:4] == ["mlp", "[theta, dtheta, tau]", "replayed", "w/"]]
+    assert ref[5] == "(the paper's design)" and ref[4].startswith("**")
+
+    def cell_means(net, content, upper, fb):
+        out = {}
+        for d in docs:
+            t = d["training"]
+            if (t["network"], t["content"], d.get("upper", "replayed"), d["run"]["feedback"]) \
+                    == (net, content, upper, fb):
+                out.setdefault((t["seed"], d["character"]), []).extend(
+                    x["iou_4mm"] for x in d["trials"])
+        return {k: np.mean(v) for k, v in out.items()}
+
+    a = cell_means("mlp", "theta", "planned", True)
+    b = cell_means("mlp", "theta,dtheta,tau", "replayed", True)
+    diffs = [a[k] - b[k] for k in sorted(a)]
+    (row,) = [r for r in rows[1:] if r[:4] == ["mlp", "[theta]", "planned", "w/"]]
+    assert row[5].startswith(f"{np.mean(diffs):+.3f} [")
+    assert row[6] == f"{sum(x > 0 for x in diffs)}/{len(diffs)}"
+    # a constant shift: the interval is the shift itself; only shared clusters count
+    shifted = [{**d, "trials": [{**t, "iou_4mm": t["iou_4mm"] + 0.1} for t in d["trials"]]}
+               for d in docs[:8]]  # seed 0, 'A' and '4'
+    e = cluster_difference(shifted, docs[:8], "iou_4mm")
+    assert e["mean"] == pytest.approx(0.1) and e["ci95"] == pytest.approx([0.1, 0.1])
+    assert e["clusters"] == 2 and e["higher"] == 2
+    assert cluster_difference(shifted, docs[:4], "iou_4mm")["clusters"] == 1  # 'A' only
+    assert cluster_difference(docs[:1], [], "iou_4mm")["mean"] is None
+    # without the paper's design in the part, no such table
+    no_ref = [d for d in docs if d["training"]["content"] != "theta,dtheta,tau"]
+    assert not [t for t in extra_tables("p", no_ref, {}) if "paper's design" in t[0]]
+
+
 # ----------------------------------------------------------------------------- end to end
 
 TINY = """name = "tiny-planned"

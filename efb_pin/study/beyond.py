@@ -486,7 +486,96 @@ def _planned_tables(name: str, docs: list[dict]) -> list:
     if len(chars) > 1:
         tables.append(_side_by_side(name, plain, None))
     tables.append(_side_by_side(name, plain, chars))
-    return tables
+    against = _against_the_paper(name, plain)
+    return tables + ([against] if against else [])
+
+
+#: The paper's design, which every other (network, content, upper layer, feedback) of a
+#: planned part is set against: the MLP on [θ, θ̇, τ] from the replayed recording, with
+#: feedback. The follow-up paper's claim is the MLP on [θ] from a planned position
+#: trajectory, with its correction.
+_PAPER_DESIGN = ("mlp", "theta,dtheta,tau", "replayed", True)
+
+
+def _cluster_means(docs: list[dict], metric: str) -> dict:
+    """(training seed, character) -> mean of ``metric`` over the cluster's trials (every
+    recording of the character pooled: a planned layer has one, a replayed cell three)."""
+    vals: dict = {}
+    for d in docs:
+        k = (d["training"]["seed"], d["character"])
+        vals.setdefault(k, []).extend(t.get(metric) for t in d["trials"]
+                                      if t.get(metric) is not None)
+    return {k: float(np.mean(v)) for k, v in vals.items() if v}
+
+
+def cluster_difference(a: list[dict], b: list[dict], metric: str, n_boot: int = 10_000,
+                       seed: int = 0) -> dict:
+    """Mean of ``metric`` over ``a`` minus over ``b``, compared cluster by cluster: the
+    clusters are the (training seed, character) pairs both have (different networks or
+    upper layers share no trial, only the seed's index and the character); the 95 %
+    interval resamples whole clusters (seeded, as :func:`~.stats.paired_effect`). Returns
+    ``{"mean", "ci95", "higher", "clusters"}`` (``higher``: clusters where ``a`` is higher)."""
+    ma, mb = _cluster_means(a, metric), _cluster_means(b, metric)
+    keys = sorted(set(ma) & set(mb))
+    if not keys:
+        return {"mean": None, "ci95": [None, None], "higher": 0, "clusters": 0}
+    diffs = np.array([ma[k] - mb[k] for k in keys])
+    rng = np.random.default_rng(seed)
+    boot = diffs[rng.integers(0, len(diffs), size=(n_boot, len(diffs)))].mean(axis=1)
+    lo, hi = np.percentile(boot, [2.5, 97.5])
+    return {"mean": float(diffs.mean()), "ci95": [float(lo), float(hi)],
+            "higher": int((diffs > 0).sum()), "clusters": len(keys)}
+
+
+def _against_the_paper(name: str, plain: list[dict]):
+    """Every (network, content, upper layer, without / with feedback) of the part against
+    the paper's design (:data:`_PAPER_DESIGN`), IoU 4 and 2 mm, by (seed, character)
+    cluster; None when the part lacks the paper's design."""
+
+    def cond(d):
+        t = d["training"]
+        fb = _is_run(d["run"], True)
+        if not fb and not _is_run(d["run"], False):
+            return None
+        return (t["network"], t["content"], upper_of(d), fb)
+
+    by: dict = {}
+    for d in plain:
+        c = cond(d)
+        if c is not None:
+            by.setdefault(c, []).append(d)
+    ref = by.get(_PAPER_DESIGN)
+    if not ref:
+        return None
+    order = {"mlp": 0, "lstm": 1}
+    conds = sorted(by, key=lambda c: (order.get(c[0], 9), c[2] != "planned", c[1], c[3]))
+    head = ["network", "upper content", "upper layer", "feedback", "IoU 4 mm",
+            "− paper's design [95 % CI]", "higher in", "IoU 2 mm", "− paper's design [95 % CI]"]
+    csv_rows = [["network", "content", "upper", "feedback", "iou_4mm", "diff_4mm", "ci_lo_4mm",
+                 "ci_hi_4mm", "higher_4mm", "clusters", "iou_2mm", "diff_2mm", "ci_lo_2mm",
+                 "ci_hi_2mm"]]
+    body = []
+    for c in conds:
+        line = [c[0], f"[{c[1].replace(',', ', ')}]", c[2], "w/" if c[3] else "w/o"]
+        crow = [c[0], c[1], c[2], c[3]]
+        for m in ("iou_4mm", "iou_2mm"):
+            mean = _mean(by[c], m)
+            if c == _PAPER_DESIGN:
+                line += [f"**{mean:.3f}**", "(the paper's design)"] + (
+                    [""] if m == "iou_4mm" else [])
+                crow += [mean, None, None, None] + ([None, None] if m == "iou_4mm" else [])
+                continue
+            e = cluster_difference(by[c], ref, m)
+            ci = e["ci95"]
+            line += [f"{mean:.3f}", f"{e['mean']:+.3f} [{ci[0]:+.3f}, {ci[1]:+.3f}]"] + (
+                [f"{e['higher']}/{e['clusters']}"] if m == "iou_4mm" else [])
+            crow += [mean, e["mean"], *ci] + ([e["higher"], e["clusters"]]
+                                                if m == "iou_4mm" else [])
+        body.append(line)
+        csv_rows.append(crow)
+    return (f"{name}: every lower layer and upper layer against the paper's design (MLP, "
+            f"[theta, dtheta, tau], replayed, with feedback), by (seed, character) cluster "
+            f"(mean over recordings and trials)", markdown_table(head, body), csv_rows)
 
 
 def _distance_table(name: str, planned: list[dict]):
