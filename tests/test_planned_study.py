@@ -111,6 +111,19 @@ def test_the_committed_spec_files_are_the_specs_dicts(study, spec):
     assert '"uppers"' not in committed
 
 
+def test_the_committed_planned_study_is_its_spec_and_complete():
+    """docs/results/planned/ is what studies/planned.toml writes (the README's planned tables
+    come from it) and every one of its cells was evaluated."""
+    spec = load_spec(path=ROOT / "studies" / "planned.toml")
+    res = ROOT / "docs" / "results" / "planned"
+    assert json.dumps(spec.to_dict(), indent=1) + "\n" == (res / "spec.json").read_text()
+    plan = expand(spec)
+    for part, evs in plan.parts.items():
+        doc = json.loads((res / f"{part}.json").read_text())
+        assert len(doc["evaluations"]) == len(evs), part
+    assert json.loads((res / "timings.json").read_text())["complete"]
+
+
 def test_eval_keys_on_a_recording_are_unchanged_and_a_planned_one_holds_its_reference():
     # pinned from the code before the planned upper layer existed
     pinned = {RunVariant(feedback=False): "106c95283b658e54", RunVariant(): "7e5038a92f5244a9",
