@@ -151,6 +151,10 @@ def _cmd_study(a) -> int:
         import dataclasses
 
         spec = dataclasses.replace(spec, robot=a.robot)
+    if a.precision is not None:  # the spec's precision replaced: its trainings in bfloat16
+        import dataclasses
+
+        spec = dataclasses.replace(spec, precision=a.precision)
     if a.store:
         import os
 
@@ -426,6 +430,10 @@ def build_parser() -> argparse.ArgumentParser:
                     help="after the study, copy its trained lower layers into DIR (one "
                     "folder per study cell, what --layers reads)")
     add_robot_argument(st)  # instead of the spec's robot key
+    st.add_argument("--precision", default=None, choices=["float32", "bfloat16"],
+                    help="the trainings' precision, instead of the spec's (default float32): "
+                    "bfloat16 on CPUs with AVX-512 BF16 or AMX; its layers have their own "
+                    "store keys")
     st.set_defaults(func=_cmd_study)
     return p
 

@@ -41,7 +41,10 @@ def _plan_digest(spec: StudySpec) -> tuple[str, int]:
     lines = []
     for kind in ("collects", "records", "trains", "evals"):
         for t in getattr(plan, kind):
-            lines.append(f"{kind}|{t.label}|{t!r}")
+            # a training's precision came after the pins; float32, its default, is what
+            # every pinned training was (its keys and documents leave it out likewise)
+            r = repr(t).replace(", precision='float32'", "")
+            lines.append(f"{kind}|{t.label}|{r}")
     for name, evs in plan.parts.items():
         lines.append(f"part|{name}|" + ",".join(str(plan.evals.index(e)) for e in evs))
     lines.append("spec|" + json.dumps(spec.to_dict(), indent=1))
@@ -365,7 +368,7 @@ def test_every_layer_is_set_against_the_papers_design(docs):
     """The follow-up paper's claim needs each (network, content, upper layer, feedback) set
     against the paper's design (MLP, [theta, dtheta, tau], replayed, with feedback): the
     difference of (seed, character) cluster means, recomputed here from the trials."""
-    from efb_pin.study.beyond import cluster_difference
+    from efb_pin.study.stats import cluster_difference
 
     tables = extra_tables("p", docs, {})
     rows = _rows(_table(tables, "p: every lower layer and upper layer against the paper's")[1])

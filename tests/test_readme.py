@@ -240,7 +240,40 @@ def _speed_quotes(root: Path) -> dict[str, list[str]]:
         f"forward + backward | {row('compiled')} |",
         f"**The best of them, chunking, is {alt['over_floor']['chunked_1024']:.2f}× the floor.**",
     ]
-    return {"README.md": readme, "docs/speed.md": speed_md}
+    study = json.loads(_read(speed / "bench_study_paper_xeon.json"))
+    assert study["preset"] == "paper" and study["precision"] == "float32" and study["workers"] == 2
+    assert not study["met"]
+
+    def mins(s):
+        return f"{s / 60:.1f} min"
+    est = study["estimates"]
+    readme += [
+        f"**{mins(study['wall_s'])}** | {mins(study['wall_floor_s'])} "
+        f"({study['wall_over_floor']:.2f}×) | {mins(est['at_study_start']['wall_s'])} | "
+        f"{mins(est['machine_rates']['wall_s'])} | **not met** |",
+        f"the preset needs {mins(study['wall_floor_s'])}",
+        f"The paper preset takes {mins(study['wall_s'])} end to end",
+        f"floor there is {mins(study['wall_floor_s'])}",
+    ]
+    nets = study["networks"]
+    results_md = [
+        f"paper` with its defaults: **{mins(study['wall_s'])}**",
+        f"was {mins(est['at_study_start']['wall_s'])} "
+        f"({est['at_study_start']['over_measured']:.2f}× the measured)",
+        f"under load, {mins(est['machine_rates']['wall_s'])} "
+        f"({est['machine_rates']['over_measured']:.2f}×)",
+        f"Its **floor is {mins(study['wall_floor_s'])}**",
+        f"run: {nets['lstm']['epoch_floor_s']:.2f} s per LSTM epoch, "
+        f"{nets['mlp']['epoch_floor_s']:.2f} s per MLP epoch)",
+        f"measured {sum(study['stages_s'][k] for k in ('eval', 'record', 'collect')) / 60:.0f} "
+        "min spread over both",
+        f"The run took {study['wall_over_floor']:.2f}× that floor",
+        f"at {nets['lstm']['epoch_measured_s']:.2f} s per epoch "
+        f"({nets['lstm']['over_floor']:.2f}× their floor)",
+        f"the MLPs at {nets['mlp']['epoch_measured_s']:.2f} s ({nets['mlp']['over_floor']:.2f}×)",
+        f"even at its floor the preset needs {study['wall_floor_s'] / 60:.0f} min",
+    ]
+    return {"README.md": readme, "docs/speed.md": speed_md, "docs/results.md": results_md}
 
 
 def _missing_speed_figures(root: Path) -> list[str]:
@@ -275,6 +308,13 @@ def test_a_changed_speed_figure_is_found(tmp_path):
     missing = _missing_speed_figures(root)
     assert "README.md: trains at 3.0× the epoch's matrix products" in missing
     assert "docs/speed.md: The training runs at 3.0× it" in missing
+    path = root / "docs" / "results" / "speed" / "bench_study_paper_xeon.json"
+    doc = json.loads(_read(path))
+    doc["wall_s"] += 60.0
+    path.write_text(json.dumps(doc), encoding="utf-8")
+    missing = _missing_speed_figures(root)
+    assert "README.md: The paper preset takes 136.8 min end to end" in missing
+    assert "docs/results.md: paper` with its defaults: **136.8 min**" in missing
 
 
 # ------------------------------------------------------------------------------- Layout

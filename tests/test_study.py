@@ -564,3 +564,96 @@ def test_the_dry_run_prints_the_estimate_a_study_records_at_its_start(tmp_path, 
     assert r["task_seconds"] > 0 and r["wall_seconds"] == r["task_seconds"] / r["workers"]
     assert (f"~{r['task_seconds'] / 60:.1f} min of task time, ~{r['wall_seconds'] / 60:.1f} "
             f"min on {r['workers']} processes") in dry_run(plan)
+
+
+# ----------------------------------------------------------------------------- bfloat16 studies
+
+
+def test_a_bfloat16_study_has_its_own_trainings_and_float32_keeps_its_keys(monkeypatch):
+    """``precision = "bfloat16"`` makes other trainings, not the same ones with another
+    label: other store keys, other cell names, other rates; float32's documents, keys and
+    cell names are what they were before the field existed."""
+    import dataclasses
+
+    from efb_pin.presets import Recipe
+    from efb_pin.study import runner, store
+    from efb_pin.study.layers import cell_name
+
+    from synthetic import make_demo
+
+    f32 = expand(PRESETS["smoke"])
+    bf16 = expand(dataclasses.replace(PRESETS["smoke"], precision="bfloat16"))
+    assert len(f32.trains) == len(bf16.trains)
+    for a, b in zip(f32.trains, bf16.trains):
+        assert "precision" not in a.describe() and b.describe()["precision"] == "bfloat16"
+        assert {k: v for k, v in b.describe().items() if k != "precision"} == a.describe()
+        assert "bfloat16" in b.label and "bfloat16" not in a.label
+        assert cell_name(a) != cell_name(b) and "_bfloat16_" in cell_name(b)
+        assert runner._train_rate(a) == f"train_{a.network}_per_epoch"
+        assert runner._train_rate(b) == f"train_{b.network}_bfloat16_per_epoch"
+        assert runner._train_rate(b) in runner.DEFAULT_RATES
+    demos = [make_demo(s, T=300) for s in range(3)]
+    key = store.training_key(demos, "mlp", "theta,dtheta,tau", Recipe(epochs=3), 0, 1, 1)
+    assert key == store.training_key(demos, "mlp", "theta,dtheta,tau", Recipe(epochs=3), 0, 1,
+                                     1, "float32")
+    assert key != store.training_key(demos, "mlp", "theta,dtheta,tau", Recipe(epochs=3), 0, 1,
+                                     1, "bfloat16")
+
+
+def test_a_bfloat16_study_on_a_cpu_without_it_is_refused_before_any_work(tmp_path,
+                                                                         monkeypatch):
+    import dataclasses
+
+    from efb_pin.learning import train
+    from efb_pin.study.runner import run
+
+    monkeypatch.setattr(train, "bfloat16_supported", lambda: False)
+    spec = dataclasses.replace(PRESETS["smoke"], precision="bfloat16")
+    with pytest.raises(InvalidInput, match="precision='bfloat16'.*float32"):
+        run(spec, tmp_path / "out", store=tmp_path / "store")
+    assert not (tmp_path / "store").exists() and not (tmp_path / "out").exists()
+    with pytest.raises(InvalidInput, match="precision.*float16.*bfloat16"):
+        dataclasses.replace(PRESETS["smoke"], precision="float16")
+
+
+def test_the_study_commands_precisions_are_the_specs(capsys, tmp_path, monkeypatch):
+    """``efb-pin study --precision`` offers exactly the spec's precisions, and its dry run
+    in bfloat16 lists every training in bfloat16."""
+    from efb_pin.cli import build_parser, main
+    from efb_pin.study.spec import PRECISIONS
+
+    monkeypatch.setenv("EFB_PIN_CACHE", str(tmp_path))
+    study = next(a for a in build_parser()._subparsers._group_actions[0].choices["study"]._actions
+                 if a.dest == "precision")
+    assert tuple(study.choices) == PRECISIONS
+    assert main(["study", "--preset", "smoke", "--precision", "bfloat16", "--dry-run"]) == 0
+    trains = [line for line in capsys.readouterr().out.splitlines() if "  train " in line]
+    assert trains and all(" bfloat16" in line for line in trains)
+
+
+def test_the_rates_are_cpu_time_so_a_loaded_machine_does_not_inflate_them(tmp_path):
+    """A task that waited for its core (here: sleeps) took longer but used no more CPU: its
+    rate is its CPU time over its threads, and the wall time is kept for the stage times."""
+    import time as _time
+    from collections import defaultdict
+
+    from efb_pin.study import runner
+
+    class Waits:  # neither collect, train nor evaluation: _do just runs it
+        def run(self):
+            end = _time.process_time() + 0.15
+            while _time.process_time() < end:
+                pass
+            _time.sleep(0.3)  # the core given to another process meanwhile
+
+    res = runner._do(Waits(), str(tmp_path))
+    assert res["seconds"] >= 0.45 and 0.15 <= res["cpu_seconds"] < 0.3
+    plan = expand(PRESETS["smoke"])
+    ev, tr = plan.evals[0], plan.trains[0]
+    m = defaultdict(list)
+    runner._measure(m, ev, 10.0, {}, 4.0)
+    runner._measure(m, tr, 100.0, {"seconds": 90.0, "flops": 1.0}, 60.0)
+    runner._measure(m, ev, 10.0, {})  # a result without CPU time: its wall time
+    assert m["eval_per_trial"] == [4.0 / ev.trials, 10.0 / ev.trials]
+    assert m[runner._train_rate(tr)] == [60.0 / tr.threads / tr.epochs]
+    assert m["train_seconds"] == [90.0]

@@ -29,7 +29,7 @@ from ..evaluation.novelty import novelty
 from . import plots
 from .plots import FONT, INK_RGB, REFERENCE_RGB
 from .spec import FAULT_DEFAULTS
-from .stats import paired_effect
+from .stats import cluster_difference, paired_effect
 from .tasks import RecordTask, taught, taught_characters, upper_of
 
 __all__ = ["extra_figures", "extra_tables", "novelty_by_char"]
@@ -497,36 +497,6 @@ def _planned_tables(name: str, docs: list[dict]) -> list:
 _PAPER_DESIGN = ("mlp", "theta,dtheta,tau", "replayed", True)
 
 
-def _cluster_means(docs: list[dict], metric: str) -> dict:
-    """(training seed, character) -> mean of ``metric`` over the cluster's trials (every
-    recording of the character pooled: a planned layer has one, a replayed cell three)."""
-    vals: dict = {}
-    for d in docs:
-        k = (d["training"]["seed"], d["character"])
-        vals.setdefault(k, []).extend(t.get(metric) for t in d["trials"]
-                                      if t.get(metric) is not None)
-    return {k: float(np.mean(v)) for k, v in vals.items() if v}
-
-
-def cluster_difference(a: list[dict], b: list[dict], metric: str, n_boot: int = 10_000,
-                       seed: int = 0) -> dict:
-    """Mean of ``metric`` over ``a`` minus over ``b``, compared cluster by cluster: the
-    clusters are the (training seed, character) pairs both have (different networks or
-    upper layers share no trial, only the seed's index and the character); the 95 %
-    interval resamples whole clusters (seeded, as :func:`~.stats.paired_effect`). Returns
-    ``{"mean", "ci95", "higher", "clusters"}`` (``higher``: clusters where ``a`` is higher)."""
-    ma, mb = _cluster_means(a, metric), _cluster_means(b, metric)
-    keys = sorted(set(ma) & set(mb))
-    if not keys:
-        return {"mean": None, "ci95": [None, None], "higher": 0, "clusters": 0}
-    diffs = np.array([ma[k] - mb[k] for k in keys])
-    rng = np.random.default_rng(seed)
-    boot = diffs[rng.integers(0, len(diffs), size=(n_boot, len(diffs)))].mean(axis=1)
-    lo, hi = np.percentile(boot, [2.5, 97.5])
-    return {"mean": float(diffs.mean()), "ci95": [float(lo), float(hi)],
-            "higher": int((diffs > 0).sum()), "clusters": len(keys)}
-
-
 def _against_the_paper(name: str, plain: list[dict]):
     """Every (network, content, upper layer, without / with feedback) of the part against
     the paper's design (:data:`_PAPER_DESIGN`), IoU 4 and 2 mm, by (seed, character)
@@ -560,17 +530,17 @@ def _against_the_paper(name: str, plain: list[dict]):
         crow = [c[0], c[1], c[2], c[3]]
         for m in ("iou_4mm", "iou_2mm"):
             mean = _mean(by[c], m)
-            if c == _PAPER_DESIGN:
-                line += [f"**{mean:.3f}**", "(the paper's design)"] + (
-                    [""] if m == "iou_4mm" else [])
-                crow += [mean, None, None, None] + ([None, None] if m == "iou_4mm" else [])
-                continue
-            e = cluster_difference(by[c], ref, m)
-            ci = e["ci95"]
-            line += [f"{mean:.3f}", f"{e['mean']:+.3f} [{ci[0]:+.3f}, {ci[1]:+.3f}]"] + (
-                [f"{e['higher']}/{e['clusters']}"] if m == "iou_4mm" else [])
-            crow += [mean, e["mean"], *ci] + ([e["higher"], e["clusters"]]
-                                                if m == "iou_4mm" else [])
+            counted = m == "iou_4mm"  # "higher in" is given at the 4 mm pen only
+            if c == _PAPER_DESIGN:  # the reference row: no difference, blank cells
+                e = {"mean": None, "ci95": [None, None], "higher": None, "clusters": None}
+                line += [f"**{mean:.3f}**", "(the paper's design)"] + ([""] if counted else [])
+            else:
+                e = cluster_difference(by[c], ref, m)
+                lo, hi = e["ci95"]
+                line += [f"{mean:.3f}", f"{e['mean']:+.3f} [{lo:+.3f}, {hi:+.3f}]"] + (
+                    [f"{e['higher']}/{e['clusters']}"] if counted else [])
+            crow += [mean, e["mean"], *e["ci95"]] + ([e["higher"], e["clusters"]]
+                                                     if counted else [])
         body.append(line)
         csv_rows.append(crow)
     return (f"{name}: every lower layer and upper layer against the paper's design (MLP, "

@@ -44,8 +44,17 @@ DEFAULT_RATES = {
     "collect_per_demo": 1.3,
     "train_mlp_per_epoch": 0.25,
     "train_lstm_per_epoch": 2.0,
+    # a bfloat16 study's trainings (spec precision): float32's until the store measures them
+    "train_mlp_bfloat16_per_epoch": 0.25,
+    "train_lstm_bfloat16_per_epoch": 2.0,
     "eval_per_trial": 1.0,
 }
+
+
+def _train_rate(task) -> str:
+    """The rates' key of a training: its network's, and its precision's if not float32."""
+    bits = "" if task.precision == "float32" else f"_{task.precision}"
+    return f"train_{task.network}{bits}_per_epoch"
 
 
 @dataclass
@@ -98,7 +107,7 @@ def expand(spec: StudySpec) -> Plan:
                         for seed in part.seeds:
                             tr = add(plan.trains, TrainTask(data, net, content, timing, seed,
                                                             spec.epochs, spec.train_threads,
-                                                            n_val))
+                                                            n_val, spec.precision))
                             for char in part.characters:
                                 uppers = []  # the character's upper layers, in the part's order
                                 for source in part.uppers:
@@ -127,9 +136,10 @@ median, so one run measured under load (a rate 2-3x the usual) does not move it.
 
 
 def _rates() -> dict:
-    """Seconds per unit of each task kind: the median of the last :data:`RECENT_RUNS`
-    runs' measurements in the store's ``rates.json`` (``{"recent": {kind: [...]}}``; a file
-    of the older flat form counts as one run), else :data:`DEFAULT_RATES`."""
+    """Seconds per unit of each task kind (CPU seconds over the task's threads, see
+    :func:`_measure`): the median of the last :data:`RECENT_RUNS` runs' measurements in the
+    store's ``rates.json`` (``{"recent": {kind: [...]}}``; a file of the older flat form
+    counts as one run), else :data:`DEFAULT_RATES`."""
     import statistics
 
     rates = dict(DEFAULT_RATES)
@@ -166,7 +176,7 @@ def estimate(task, rates: dict) -> float:
     if isinstance(task, (RecordTask, PlannedUpperTask)):  # a plan's IK: about a recording's
         return rates["collect_per_demo"]
     if isinstance(task, TrainTask):
-        return rates[f"train_{task.network}_per_epoch"] * task.epochs
+        return rates[_train_rate(task)] * task.epochs
     passes = 2 if (task.run.feedback and task.run.reading == "two_pass") else 1
     return rates["eval_per_trial"] * task.trials * (1 + 0.3 * (passes - 1))
 
@@ -224,9 +234,10 @@ def _pool_worker_init(store: str) -> None:
 
 
 def _do(task, store: str, *_deps):
-    """Run one task in a worker (the same function for the pool and for Ray)."""
+    """Run one task in a worker (the same function for the pool and for Ray): its result,
+    its wall ``seconds`` and ``cpu_seconds``, the CPU time of this process (every thread)."""
     _worker_init(store)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     if isinstance(task, EvalTask):
         out = task.execute()
     elif isinstance(task, TrainTask):
@@ -234,7 +245,8 @@ def _do(task, store: str, *_deps):
     else:
         task.run()
         out = {}
-    return {"task": task, "result": out, "seconds": time.perf_counter() - t0}
+    return {"task": task, "result": out, "seconds": time.perf_counter() - t0,
+            "cpu_seconds": time.process_time() - c0}
 
 
 # ------------------------------------------------------------------------- executors
@@ -290,6 +302,13 @@ def run(
         raise InvalidInput(f"--layers {layers} is not a folder of committed lower layers")
     if save_layers is not None and Path(save_layers).exists() and not Path(save_layers).is_dir():
         raise InvalidInput(f"--save-layers {save_layers} exists and is not a folder")
+    if spec.precision != "float32" and executor == "local":
+        from ..learning.train import bfloat16_supported
+
+        if train and not bfloat16_supported():  # here, not in the first training's worker
+            raise InvalidInput(
+                f"the study's precision={spec.precision!r} needs a CPU that multiplies it "
+                f"(AVX-512 BF16 or AMX); this one does not: set precision = \"float32\"")
     from .store import cache_dir
 
     if store is not None:
@@ -311,7 +330,8 @@ def run(
                          "wall_seconds": round(start["wall_seconds"], 1),
                          "workers": workers, "rates": start["rates"],
                          "to_do": {k: n for k, (_, n) in start["counts"].items()}}
-    rate = matmul_rate(spec.train_threads)  # the training floor's rate, measured first
+    # the training floor's rate, measured first, in the study's precision
+    rate = matmul_rate(spec.train_threads, spec.precision)
     # [time of the last write, how long it took]: the outputs of a big study (figures of
     # 36 characters, hundreds of evaluations read back) take a while to write, so the
     # intermediate ones are written at most every 60 s and never take over 10 % of a core
@@ -356,9 +376,10 @@ def run(
     if executor == "local":
         stage_seconds, measured = _run_local(plan, store, workers, progress, train, outputs,
                                              measured_box, trainings_first,
-                                             lambda: save_finished_layers(True))
+                                             lambda: save_finished_layers(True), start)
     else:
-        stage_seconds, measured = _run_ray(plan, store, workers, ray_address, progress, train)
+        stage_seconds, measured = _run_ray(plan, store, workers, ray_address, progress, train,
+                                           start)
         measured_box["m"] = measured
     _update_rates(measured)
     res = outputs(True, stage_seconds)
@@ -390,15 +411,17 @@ def _median_of(recent: dict) -> dict:
     return {k: float(statistics.median(v)) for k, v in recent.items() if v}
 
 
-def matmul_rate(threads: int, seconds: float = 0.3) -> float:
-    """float32 FLOP/s of a (4096, 200) @ (200, 200) product (the lower layers' shape) on
-    ``threads`` torch threads, best of repeated timings."""
+def matmul_rate(threads: int, precision: str = "float32", seconds: float = 0.3) -> float:
+    """FLOP/s of a (4096, 200) @ (200, 200) product (the lower layers' shape) in
+    ``precision`` (float32 or bfloat16) on ``threads`` torch threads, best of repeated
+    timings."""
     import torch
 
     before = torch.get_num_threads()
     torch.set_num_threads(threads)
+    dtype = {"float32": torch.float32, "bfloat16": torch.bfloat16}[precision]
     try:
-        a, b = torch.randn(4096, 200), torch.randn(200, 200)
+        a, b = torch.randn(4096, 200, dtype=dtype), torch.randn(200, 200, dtype=dtype)
         a @ b
         best, end = float("inf"), time.perf_counter() + seconds
         while time.perf_counter() < end:
@@ -412,9 +435,10 @@ def matmul_rate(threads: int, seconds: float = 0.3) -> float:
 
 
 def _training_floor(measured: dict, rate: float) -> dict:
-    """The training stage against its floor: the recipe's FLOPs over the float32 rate."""
+    """The training stage against its floor: the recipe's FLOPs over the matrix-multiply
+    rate (:func:`matmul_rate`) in the study's precision."""
     secs, flops = measured.get("train_seconds", []), measured.get("train_flops", [])
-    out = {"matmul_gflops": rate / 1e9, "trainings": len(secs)}
+    out = {"matmul_gflops": rate / 1e9, "trainings": len(secs)}  # in the study's precision
     if secs:
         floor = sum(flops) / rate
         out.update(seconds=sum(secs), flops=sum(flops), floor_seconds=floor,
@@ -422,15 +446,22 @@ def _training_floor(measured: dict, rate: float) -> dict:
     return out
 
 
-def _measure(measured: dict, task, seconds: float, result) -> None:
+def _measure(measured: dict, task, seconds: float, result, cpu_seconds: float | None = None
+             ) -> None:
+    """Add a finished task's rates to ``measured``. The dry run's rates come from its CPU
+    time over its threads, not its wall time: a task that shared its core with other work
+    (a machine under load) used as much CPU as on an idle one but took longer, and the
+    estimate is for a worker that has its core (wall time when the CPU time is unknown)."""
+    threads = task.threads if isinstance(task, TrainTask) else 1
+    busy = seconds if cpu_seconds is None else cpu_seconds / threads
     if isinstance(task, CollectTask):
-        measured["collect_per_demo"].append(seconds / task.n_demos)
+        measured["collect_per_demo"].append(busy / task.n_demos)
     elif isinstance(task, TrainTask) and result.get("seconds"):
-        measured[f"train_{task.network}_per_epoch"].append(result["seconds"] / task.epochs)
-        measured["train_seconds"].append(result["seconds"])
+        measured[_train_rate(task)].append(busy / task.epochs)
+        measured["train_seconds"].append(result["seconds"])  # wall: against the floor
         measured["train_flops"].append(result["flops"])
     elif isinstance(task, EvalTask):
-        measured["eval_per_trial"].append(seconds / task.trials)
+        measured["eval_per_trial"].append(busy / task.trials)
 
 
 class _Progress:
@@ -438,11 +469,14 @@ class _Progress:
     the current training's epoch bar (read from its run folder). Off a terminal (a log)
     the study's bar prints a line now and then and the current one stays quiet."""
 
-    def __init__(self, plan: Plan, enabled: bool):
+    def __init__(self, plan: Plan, enabled: bool, start: dict | None = None):
+        """``start``: :func:`remaining`'s answer for ``plan`` when the caller has it (the
+        study's estimate at its start), so the store is not walked twice."""
         from .._progress import progress_bar
 
-        self.rates = _rates()
-        self.todo = {t: estimate(t, self.rates) for t in plan.all_tasks() if not t.done()}
+        start = start if start is not None else remaining(plan)
+        self.rates = start["rates"]
+        self.todo = {t: estimate(t, self.rates) for t, done in start["tasks"] if not done}
         total = sum(self.todo.values())
         self.enabled = enabled
         self.bar = progress_bar(total=round(total), desc=f"study {plan.spec.name}", unit="s",
@@ -496,14 +530,14 @@ class _Progress:
 
 def _run_local(plan: Plan, store: str, workers: int, progress: bool, train: bool = True,
                outputs=None, measured_box=None, trainings_first: bool = False,
-               trained=None):
+               trained=None, start: dict | None = None):
     import multiprocessing as mp
 
     measured = defaultdict(list)
     if measured_box is not None:
         measured_box["m"] = measured
     stage_seconds: dict[str, float] = defaultdict(float)
-    prog = _Progress(plan, progress)
+    prog = _Progress(plan, progress, start)
     # spawn, not fork: torch and OpenMP do not survive a fork of a process that used them
     ctx = mp.get_context("spawn")
     os.environ["EFB_PIN_CACHE"] = store
@@ -527,7 +561,8 @@ def _run_local(plan: Plan, store: str, workers: int, progress: bool, train: bool
                     res = f.result()  # a failed task stops the study with its error
                     kind = type(task).__name__.replace("Task", "").lower()
                     stage_seconds[kind] += res["seconds"]
-                    _measure(measured, task, res["seconds"], res["result"])
+                    _measure(measured, task, res["seconds"], res["result"],
+                             res.get("cpu_seconds"))
                     prog.finished(task)
                     if on_done:
                         on_done(task)
@@ -634,7 +669,7 @@ def _end_workers(procs: list, grace: float = 1.0) -> None:
 
 
 def _run_ray(plan: Plan, store: str, workers: int, address: str | None, progress: bool,
-             train: bool = True):
+             train: bool = True, start: dict | None = None):
     try:
         import ray
     except ImportError as exc:
@@ -658,7 +693,7 @@ def _run_ray(plan: Plan, store: str, workers: int, address: str | None, progress
         else:
             ray.init(num_cpus=workers, runtime_env=env, include_dashboard=False,
                      log_to_driver=False)
-    prog = _Progress(plan, progress)
+    prog = _Progress(plan, progress, start)
     try:
         one = ray.remote(num_cpus=1)(_do)
         trainer = ray.remote(num_cpus=plan.spec.train_threads)(_do)
@@ -689,7 +724,7 @@ def _run_ray(plan: Plan, store: str, workers: int, address: str | None, progress
                 task = refs[r]
                 kind = type(task).__name__.replace("Task", "").lower()
                 stage_seconds[kind] += res["seconds"]
-                _measure(measured, task, res["seconds"], res["result"])
+                _measure(measured, task, res["seconds"], res["result"], res.get("cpu_seconds"))
                 prog.finished(task)
     finally:
         prog.close()

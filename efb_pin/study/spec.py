@@ -20,7 +20,7 @@ TOML layout (every key optional except the parts' names; defaults are the paper'
     trials = 5
     epochs = 1000
     train_threads = 1       # torch threads of each training (recorded; results depend on it)
-    precision = "float32"
+    precision = "float32"   # or "bfloat16" (CPUs with AVX-512 BF16 or AMX; see PRECISIONS)
     robot = "<rig>"         # the arm and its rig (efb_pin.dynamics.model.RIGS; default: the
                             # default rig, which the spec then does not name)
 
@@ -82,7 +82,11 @@ from ..run_settings import READINGS, TIMINGS, FeedbackLaw, RunSettings, get_timi
 __all__ = ["FAULT_DEFAULTS", "PRESETS", "UPPER_SOURCES", "Part", "RunVariant", "StudySpec",
            "TeachingSet", "fault_labels", "load_spec", "run_label"]
 
-PRECISIONS = ("float32",)
+#: The trainings' precisions (those of :func:`~efb_pin.learning.train_lower_layer`):
+#: ``"bfloat16"`` runs the forward pass under CPU autocast, on CPUs that multiply it
+#: (AVX-512 BF16 or AMX; elsewhere a local study refuses before any work, and on Ray the
+#: first training says so); the layers it trains have their own store keys.
+PRECISIONS = ("float32", "bfloat16")
 
 #: Where a cell's upper layer comes from: ``"replayed"``, a bilateral recording of the
 #: character (the paper's; indices 100, 101, ...), or ``"planned"``, the one upper layer

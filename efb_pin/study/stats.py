@@ -9,13 +9,16 @@ resampled with replacement (10 000 resamples, seeded: the same data give the sam
 and the percentile interval of the resampled mean differences is reported. "Helped in n of N"
 counts the (seed, recording) pairs whose mean moved the right way (IoU up; distance and
 angular error down).
+
+Two different networks or upper layers share no trial to pair with; :func:`cluster_difference`
+compares them by (training seed, character) cluster instead, the only thing they share.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["HIGHER_IS_BETTER", "paired_effect", "pooled"]
+__all__ = ["HIGHER_IS_BETTER", "cluster_difference", "paired_effect", "pooled"]
 
 HIGHER_IS_BETTER = {"iou_2mm": True, "iou_4mm": True, "distance_mm": False, "angular_mse": False}
 
@@ -70,3 +73,33 @@ def paired_effect(without: list[dict], with_: list[dict], metric: str, n_boot: i
     helped = sum(1 for g in groups if (g.mean() > 0 if better else g.mean() < 0))
     return {"mean": mean, "ci95": [float(lo), float(hi)], "helped": int(helped),
             "pairs": len(groups), "n": int(counts.sum())}
+
+
+def _cluster_means(docs: list[dict], metric: str) -> dict:
+    """(training seed, character) -> mean of ``metric`` over the cluster's trials (every
+    recording of the character pooled: a planned layer has one, a replayed cell three)."""
+    vals: dict = {}
+    for d in docs:
+        k = (d["training"]["seed"], d["character"])
+        vals.setdefault(k, []).extend(t.get(metric) for t in d["trials"]
+                                      if t.get(metric) is not None)
+    return {k: float(np.mean(v)) for k, v in vals.items() if v}
+
+
+def cluster_difference(a: list[dict], b: list[dict], metric: str, n_boot: int = 10_000,
+                       seed: int = 0) -> dict:
+    """Mean of ``metric`` over ``a`` minus over ``b``, compared cluster by cluster: the
+    clusters are the (training seed, character) pairs both have (different networks or
+    upper layers share no trial, only the seed's index and the character); the 95 %
+    interval resamples whole clusters (seeded, as :func:`paired_effect`). Returns
+    ``{"mean", "ci95", "higher", "clusters"}`` (``higher``: clusters where ``a`` is higher)."""
+    ma, mb = _cluster_means(a, metric), _cluster_means(b, metric)
+    keys = sorted(set(ma) & set(mb))
+    if not keys:
+        return {"mean": None, "ci95": [None, None], "higher": 0, "clusters": 0}
+    diffs = np.array([ma[k] - mb[k] for k in keys])
+    rng = np.random.default_rng(seed)
+    boot = diffs[rng.integers(0, len(diffs), size=(n_boot, len(diffs)))].mean(axis=1)
+    lo, hi = np.percentile(boot, [2.5, 97.5])
+    return {"mean": float(diffs.mean()), "ci95": [float(lo), float(hi)],
+            "higher": int((diffs > 0).sum()), "clusters": len(keys)}

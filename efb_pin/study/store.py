@@ -209,11 +209,12 @@ def planned_upper(char: str, setup: CollectionSetup = CollectionSetup()) -> Demo
 
 def training_key(
     demos: list[Demonstration], model: str, upper: str, recipe, seed: int, threads: int | None,
-    n_val: int = 2,
+    n_val: int = 2, precision: str = "float32",
 ) -> str:
     """Content address of a trained lower layer: the data (its hash), the settings, the
-    thread count and :data:`~efb_pin.learning.train.TRAINING_VERSION` (not source paths,
-    so that moving code does not orphan hours of training; a golden test pins the algorithm)."""
+    thread count, the precision and :data:`~efb_pin.learning.train.TRAINING_VERSION` (not
+    source paths, so that moving code does not orphan hours of training; a golden test pins
+    the algorithm)."""
     from ..learning import data_hash
     from ..learning.train import TRAINING_VERSION
 
@@ -221,16 +222,18 @@ def training_key(
              int(seed), threads]
     if n_val != 2:  # the split is part of the identity; the default (5/2) keeps older keys
         items.append(["n_val", int(n_val)])
+    if precision != "float32":  # likewise: float32, every training so far, keeps its key
+        items.append(["precision", str(precision)])
     text = json.dumps(items, sort_keys=True)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
 def training_status(
     demos: list[Demonstration], model: str, upper: str, recipe, seed: int, threads: int | None,
-    n_val: int = 2,
+    n_val: int = 2, precision: str = "float32",
 ) -> tuple[Path, bool]:
     """``(run folder, finished?)`` of a training in the store (nothing is trained)."""
-    key = training_key(demos, model, upper, recipe, seed, threads, n_val)
+    key = training_key(demos, model, upper, recipe, seed, threads, n_val, precision)
     run_dir = cache_dir() / f"lower_{model}_{key}"
     return run_dir, training_finished(run_dir, recipe.epochs)
 
@@ -258,9 +261,10 @@ def lower_layer(
     recipe=None,
     threads: int | None = 1,
     n_val: int = 2,
+    precision: str = "float32",
 ):
     """A lower layer trained on ``demos`` (the last ``n_val`` validate, the rest train), from
-    the cache if there.
+    the cache if there; ``precision`` as :func:`~efb_pin.learning.train_lower_layer`'s.
 
     ``recipe`` defaults to the paper's :class:`~efb_pin.learning.data.Recipe` with
     ``epochs``; ``threads`` torch threads train it (1 by default: two one-thread trainings
@@ -274,7 +278,8 @@ def lower_layer(
         recipe = Recipe(epochs=epochs)
     from ..errors import CheckpointError
 
-    run_dir, done = training_status(demos, model, upper, recipe, seed, threads, n_val)
+    run_dir, done = training_status(demos, model, upper, recipe, seed, threads, n_val,
+                                    precision)
 
     def stored():  # the finished training in the store, or None if it fails its checks
         try:
@@ -293,7 +298,7 @@ def lower_layer(
         train, val = split_demonstrations(demos, len(demos) - n_val, n_val)
         res = train_lower_layer(
             train, val, model=model, upper=upper, recipe=recipe, seed=seed, out_dir=run_dir,
-            progress=progress, overwrite=True, threads=threads,
+            progress=progress, overwrite=True, threads=threads, precision=precision,
         )
     return res.lower_layer(), run_dir
 

@@ -297,6 +297,7 @@ class TrainTask:
     epochs: int
     threads: int
     n_val: int
+    precision: str = "float32"  # the study's (spec ``precision``): float32 or bfloat16
 
     def __post_init__(self):
         if isinstance(self.data, CollectTask):
@@ -336,6 +337,8 @@ class TrainTask:
             d["data"] = d["data"][0]
         else:
             d["taught"] = list(self.taught)
+        if self.precision == "float32":  # as the committed documents, made before it existed
+            del d["precision"]
         return d
 
     def demos(self) -> list:
@@ -349,7 +352,9 @@ class TrainTask:
 
     @property
     def label(self) -> str:
-        return f"train {self.network} [{self.content}] {self.timing} seed {self.seed}{self._on()}"
+        bits = "" if self.precision == "float32" else f" {self.precision}"
+        return (f"train {self.network} [{self.content}] {self.timing} seed {self.seed}"
+                f"{bits}{self._on()}")
 
     def recipe(self):
         from ..presets import Recipe
@@ -367,7 +372,7 @@ class TrainTask:
                 return None, False
             _MEMO[self] = store.training_status(
                 self.demos(), self.network, self.content, self.recipe(), self.seed, self.threads,
-                self.n_val_total)[0]
+                self.n_val_total, self.precision)[0]
         run_dir = _MEMO[self]
         return run_dir, store.training_finished(run_dir, self.epochs)
 
@@ -390,6 +395,7 @@ class TrainTask:
         lower, run_dir = store.lower_layer(
             demos, self.network, self.content, seed=self.seed, progress=False,
             recipe=self.recipe(), threads=self.threads, n_val=self.n_val_total,
+            precision=self.precision,
         )
         return {
             "key": run_dir.name,
