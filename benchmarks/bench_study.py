@@ -45,15 +45,10 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).parent))
 from floor import lstm_epoch_floor, mlp_epoch_floor  # noqa: E402
+from bench_demo import cpu_name  # noqa: E402
 
 TARGET_S = 90 * 60
 CLI = "import sys; from efb_pin.cli import program; sys.exit(program())"
-
-
-def cpu_name() -> str:
-    from efb_pin._version import machine_info
-
-    return machine_info()["cpu_model"]
 
 
 def _estimate(spec, workers: int, rates: Path | None) -> dict:
@@ -144,7 +139,7 @@ def main(argv=None) -> int:
         p.error("--keep runs a study, --from analyses one: give one")
     import dataclasses
 
-    from efb_pin.study.runner import expand
+    from efb_pin.study.runner import _train_rate, expand
     from efb_pin.study.spec import PRESETS
 
     spec = dataclasses.replace(PRESETS[args.preset], precision=args.precision)
@@ -189,7 +184,7 @@ def main(argv=None) -> int:
         mine = [f for f in floors if f["network"] == net]
         if not mine:
             continue
-        key = f"train_{net}{'' if args.precision == 'float32' else '_' + args.precision}_per_epoch"
+        key = _train_rate(next(t for t in plan.trains if t.network == net))
         epoch_floor = sum(f["epoch_floor_s"] for f in mine) / len(mine)
         per_net[net] = {"trainings": len(mine), "epoch_floor_s": round(epoch_floor, 4),
                         "epoch_measured_s": rates.get(key),
