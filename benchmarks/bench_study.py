@@ -18,8 +18,9 @@ without Python's start), and the preset must be the one given. Either way the st
 estimate is the one it recorded at its start (``timings.json`` ``estimate``: on an empty store,
 from the default rates).
 
-The floor, measured in the same run after the study: each training's epochs times the float32
-matrix products of one epoch of its network at its own shapes on its threads (``floor.py``),
+The floor, measured in the same run after the study: each training's epochs times the matrix
+products of one epoch of its network at its own shapes on its threads (``floor.py``), in the
+study's precision (``--precision bfloat16``: every product in bfloat16, a lower bound),
 and the whole study's floor those training floors scheduled as well as they can be on the
 workers (exactly, over every assignment, for 2 workers; else the larger of their sum over
 the workers and the longest) — the evaluations, collection and recordings, which have no
@@ -87,9 +88,10 @@ def best_makespan(jobs: list[float], workers: int) -> float:
     return max(sum(jobs) / workers, max(jobs))
 
 
-def training_floors(plan, threads: int) -> list[dict]:
-    """Each training's float32 floor: epochs x its epoch's products at its own shapes (one
-    timing per distinct network, content and timing: the seeds share their shapes)."""
+def training_floors(plan, threads: int, precision: str = "float32") -> list[dict]:
+    """Each training's floor: epochs x its epoch's products at its own shapes, multiplied in
+    the study's ``precision`` (one timing per distinct network, content and timing: the
+    seeds share their shapes)."""
     from efb_pin.learning import build_dataset, make_model, split_demonstrations
 
     floors, memo = [], {}
@@ -102,7 +104,8 @@ def training_floors(plan, threads: int) -> list[dict]:
                                       t.content, t.recipe())
             net = make_model(t.network, tr.d_in, tr.d_out)
             fn = mlp_epoch_floor if t.network == "mlp" else lstm_epoch_floor
-            memo[shape_key] = fn(net, tr, va, t.recipe().batch_size, t.threads)
+            memo[shape_key] = fn(net, tr, va, t.recipe().batch_size, t.threads,
+                                 dtype=getattr(torch, precision))
         f = memo[shape_key]
         floors.append({"label": t.label, "network": t.network, "epochs": t.epochs,
                        "epoch_floor_s": f["seconds"], "floor_s": f["seconds"] * t.epochs,
@@ -173,7 +176,7 @@ def main(argv=None) -> int:
         workers = timings["workers"]
         os.environ["EFB_PIN_CACHE"] = str(store)
         plan = expand(spec)
-        floors = training_floors(plan, spec.train_threads)
+        floors = training_floors(plan, spec.train_threads, args.precision)
     stages = timings["stages"]
     other = sum(s for k, s in stages.items() if k != "train")  # no matrix-product floor
     train_floor = [f["floor_s"] for f in floors]

@@ -51,28 +51,35 @@ def mlp_epoch_products(net: nn.Module, n_train: int, length: int, n_val: int, va
     return [(kind, shape, count) for (kind, shape), count in out.items()]
 
 
-def _product(kind: str, shape: tuple[int, int, int]):
-    """A closure calling the product as autograd does, on random float32 operands."""
+def _product(kind: str, shape: tuple[int, int, int], dtype: torch.dtype = torch.float32):
+    """A closure calling the product as autograd does, on random operands of ``dtype``."""
     m, k, n = shape
+
+    def r(*size):
+        return torch.randn(*size, dtype=dtype)
+
     if kind == "fwd":
-        x, w, bias = torch.randn(m, k), torch.randn(n, k), torch.randn(n)
+        x, w, bias = r(m, k), r(n, k), r(n)
         return lambda: torch.addmm(bias, x, w.t())
     if kind == "grad_w":
-        g, x = torch.randn(k, m), torch.randn(k, n)
+        g, x = r(k, m), r(k, n)
         return lambda: g.t().mm(x)
-    g, w = torch.randn(m, k), torch.randn(k, n)
+    g, w = r(m, k), r(k, n)
     return lambda: g.mm(w)
 
 
-def time_products(products, threads: int, seconds_each: float = 0.2) -> float:
+def time_products(products, threads: int, seconds_each: float = 0.2,
+                  dtype: torch.dtype = torch.float32) -> float:
     """Seconds of one epoch's products on ``threads`` torch threads: each product's best
-    time over repeated calls (for about ``seconds_each`` s) times its count, summed."""
+    time over repeated calls (for about ``seconds_each`` s) times its count, summed.
+    ``dtype=torch.bfloat16`` times them as a bfloat16 training multiplies (every product,
+    validation's too, which the recipe runs in float32: a lower bound still)."""
     before = torch.get_num_threads()
     torch.set_num_threads(threads)
     try:
         total = 0.0
         for kind, shape, count in products:
-            f = _product(kind, shape)
+            f = _product(kind, shape, dtype)
             f()
             best, end = math.inf, time.perf_counter() + seconds_each
             while time.perf_counter() < end or best == math.inf:
@@ -90,14 +97,15 @@ def products_flops(products) -> float:
     return float(sum(2 * m * k * n * c for _, (m, k, n), c in products))
 
 
-def mlp_epoch_floor(net: nn.Module, train, val, batch: int, threads: int) -> dict:
+def mlp_epoch_floor(net: nn.Module, train, val, batch: int, threads: int,
+                    dtype: torch.dtype = torch.float32) -> dict:
     """``{"seconds", "flops", "products"}`` of one MLP epoch on ``train``/``val``
     (:class:`~efb_pin.learning.dataset.SequenceDataset`), its products timed on ``threads``."""
     n, length = train.inputs.shape[:2]
     nv, lv = val.inputs.shape[:2]
     prods = mlp_epoch_products(net, n, length, nv, lv, batch)
-    return {"seconds": time_products(prods, threads), "flops": products_flops(prods),
-            "products": len(prods)}
+    return {"seconds": time_products(prods, threads, dtype=dtype),
+            "flops": products_flops(prods), "products": len(prods)}
 
 
 def lstm_epoch_products(net: nn.Module, n_train: int, length: int, n_val: int, val_length: int,
@@ -143,10 +151,11 @@ def lstm_epoch_products(net: nn.Module, n_train: int, length: int, n_val: int, v
     return [(kind, shape, count) for (kind, shape), count in out.items()]
 
 
-def lstm_epoch_floor(net: nn.Module, train, val, batch: int, threads: int) -> dict:
+def lstm_epoch_floor(net: nn.Module, train, val, batch: int, threads: int,
+                     dtype: torch.dtype = torch.float32) -> dict:
     """``{"seconds", "flops", "products"}`` of one LSTM epoch, as :func:`mlp_epoch_floor`."""
     n, length = train.inputs.shape[:2]
     nv, lv = val.inputs.shape[:2]
     prods = lstm_epoch_products(net, n, length, nv, lv, batch)
-    return {"seconds": time_products(prods, threads), "flops": products_flops(prods),
-            "products": len(prods)}
+    return {"seconds": time_products(prods, threads, dtype=dtype),
+            "flops": products_flops(prods), "products": len(prods)}
