@@ -248,3 +248,28 @@ def test_a_same_size_control_is_compared_with_both_other_sets():
     assert "| gain of A+O+L w/o [95 % CI] |" in header and f"| gain of {ctl} w/ [95 % CI] |" in header
     # only the characters none of the sets was taught: A, O, L are left out
     assert [r[0] for r in rows[1:]] == [c for c in CHARS if c not in "AOL"]
+
+
+def test_the_gain_sweep_averages_a_law_setting_over_its_seeds_and_recordings():
+    # three P gains and one PI setting, two seeds x two recordings per cell: the PI point
+    # must be the mean over all four documents' trials, one point, as the P curve's are
+    def doc(seed, rec, run, iou):
+        return {"training": _training(seed, ("A",)), "character": "A", "recording": rec,
+                "run": run, "trials": [{"seed": 1, "iou_2mm": iou, "angular_mse": 1e-4,
+                                        "diverged": None}]}
+    pi = {**RUN_W, "law": "pi", "gain": 0.5, "ki": 5.0}
+    docs, pi_ious = [], []
+    for seed in (0, 1):
+        for rec in (100, 101):
+            docs.append(doc(seed, rec, RUN_WO, 0.2))
+            for g in (1.0, 2.0):
+                docs.append(doc(seed, rec, {**RUN_W, "gain": g}, 0.2 + 0.1 * g))
+            pi_ious.append(0.3 + 0.01 * seed + 0.02 * (rec - 100))
+            docs.append(doc(seed, rec, pi, pi_ious[-1]))
+    fig, info = beyond._gain_sweep("laws", docs)
+    pi_points = {k: v for k, v in info["points"].items() if "PI" in k and "iou_2mm" in k}
+    assert pi_points == {"mlp 'A' iou_2mm PI ki=5 kp=0.5": pytest.approx(np.mean(pi_ious))}
+    assert info["points"]["mlp 'A' iou_2mm g=2"] == pytest.approx(0.4)
+    # one PI marker on the IoU axes, not one per document
+    ax = fig.axes[0]
+    assert sum(1 for line in ax.get_lines() if line.get_marker() == "s") == 1

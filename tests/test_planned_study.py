@@ -75,11 +75,22 @@ def _without_the_same_size_control(spec: StudySpec) -> StudySpec:
     return replace(spec, parts=parts)
 
 
+def _at_their_first_size(name: str, spec: StudySpec) -> StudySpec:
+    """studies/feedback_laws.toml (1 seed, 1 recording) and studies/faults.toml (1 recording)
+    before issue 21 raised them to the paper's 3 seeds x 3 recordings."""
+    if name == "studies/feedback_laws.toml":
+        spec = replace(spec, parts=tuple(replace(p, seeds=(0,)) for p in spec.parts))
+    if name in ("studies/feedback_laws.toml", "studies/faults.toml"):
+        spec = replace(spec, recordings=1)
+    return spec
+
+
 @pytest.mark.parametrize("name", sorted(PINNED_PLANS))
 def test_studies_without_the_option_expand_to_the_tasks_they_did_before(name):
     spec = PRESETS[name] if name in PRESETS else load_spec(path=ROOT / name)
     if name == "studies/alphabet.toml":
         spec = _without_the_same_size_control(spec)
+    spec = _at_their_first_size(name, spec)
     assert _plan_digest(spec) == PINNED_PLANS[name]
     plan = expand(spec)
     assert plan.planned == [] and plan.data_tasks() == [*plan.collects, *plan.records]
@@ -99,6 +110,21 @@ def test_the_same_size_control_only_adds_its_own_tasks():
     assert len(after.evals) - len(before.evals) == 36 * 3 * 2
     assert _plan_digest(spec) == (
         "ad3728d0765e63b9dd78358fde21c2c89157cd39fe90c9668dad76d3ec1e18a6", 700)
+
+
+@pytest.mark.parametrize("name", ["studies/feedback_laws.toml", "studies/faults.toml"])
+def test_the_raised_law_and_fault_studies_only_add_seeds_and_recordings(name):
+    """Issue 21's open cells: every task of the first, smaller spec is still there, unchanged;
+    what is added trains nothing new beyond the paper's main table (seeds 1, 2 of the same
+    trainings) and evaluates on recordings #101 and #102 as well as #100."""
+    spec = load_spec(path=ROOT / name)
+    before, after = expand(_at_their_first_size(name, spec)), expand(spec)
+    for kind in ("collects", "records", "trains", "evals"):
+        assert set(getattr(before, kind)) <= set(getattr(after, kind))
+    assert set(after.trains) <= set(expand(PRESETS["paper"]).trains)  # its committed layers
+    runs = len(spec.parts[0].runs)
+    assert len(after.evals) == 2 * 3 * 3 * 3 * runs  # networks x seeds x chars x recordings
+    assert {ev.record.index for ev in after.evals} == {100, 101, 102}
 
 
 @pytest.mark.parametrize("study, spec", [("paper", "paper"), ("alphabet", "alphabet.toml"),

@@ -84,17 +84,24 @@ def _gain_sweep(name: str, docs: list[dict]):
                         info["points"][f"{n} '{c}' {metric} g={g:g}"] = m
                 ax.plot(xs, ys, marker="o", markersize=3, color=plots.colour(n, nets),
                         label=f"{n.upper()} P")
-                for d in [d for d in other if d["character"] == c and d["training"]["network"] == n]:
-                    m = _mean([d], metric)
+                # one point per law setting, the mean over its seeds x recordings x trials
+                # as for the P curve (not one point per document)
+                groups: dict = {}
+                for d in other:
+                    if d["character"] == c and d["training"]["network"] == n:
+                        r = d["run"]
+                        groups.setdefault((r["law"], r["gain"], r["ki"], r.get("kd", 0.0)),
+                                          []).append(d)
+                for (law, kp, ki, kd), sel in groups.items():
+                    m = _mean(sel, metric)
                     if m is None:
                         continue
-                    mk = "s" if d["run"]["law"] == "pi" else "^"
-                    lab = f"{d['run']['law'].upper()} ki={d['run']['ki']:g}" + (
-                        f" kd={d['run']['kd']:g}" if d["run"]["law"] == "pid" else "")
-                    ax.plot([d["run"]["gain"]], [m], marker=mk, linestyle="none",
+                    mk = "s" if law == "pi" else "^"
+                    lab = f"{law.upper()} ki={ki:g}" + (f" kd={kd:g}" if law == "pid" else "")
+                    ax.plot([kp], [m], marker=mk, linestyle="none",
                             color=plots.colour(n, nets), markerfacecolor="white",
                             label=f"{n.upper()} {lab}")
-                    info["points"][f"{n} '{c}' {metric} {lab} kp={d['run']['gain']:g}"] = m
+                    info["points"][f"{n} '{c}' {metric} {lab} kp={kp:g}"] = m
             if i == 0:
                 ax.set_title(f"'{c}'", fontsize=FONT + 1)
             else:
