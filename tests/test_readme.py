@@ -251,7 +251,7 @@ def _speed_quotes(root: Path) -> dict[str, list[str]]:
         f"**{mins(study['wall_s'])}** | {mins(study['wall_floor_s'])} "
         f"({study['wall_over_floor']:.2f}×) | {mins(est['at_study_start']['wall_s'])} | "
         f"{mins(est['machine_rates']['wall_s'])} | **not met** |",
-        f"the preset needs {mins(study['wall_floor_s'])}",
+        f"the float32 preset needs {mins(study['wall_floor_s'])}",
         f"The paper preset takes {mins(study['wall_s'])} end to end",
         f"floor there is {mins(study['wall_floor_s'])}",
     ]
@@ -272,6 +272,34 @@ def _speed_quotes(root: Path) -> dict[str, list[str]]:
         f"({nets['lstm']['over_floor']:.2f}× their floor)",
         f"the MLPs at {nets['mlp']['epoch_measured_s']:.2f} s ({nets['mlp']['over_floor']:.2f}×)",
         f"even at its floor the preset needs {study['wall_floor_s'] / 60:.0f} min",
+    ]
+    bf = json.loads(_read(speed / "bench_study_paper_bfloat16_xeon.json"))
+    assert bf["preset"] == "paper" and bf["precision"] == "bfloat16" and bf["workers"] == 2
+    assert bf["met"]
+    bf_est, bf_nets = bf["estimates"], bf["networks"]
+    readme += [
+        f"| bfloat16 (`--precision bfloat16`) | **{mins(bf['wall_s'])}** | "
+        f"{mins(bf['wall_floor_s'])} ({bf['wall_over_floor']:.2f}×) | "
+        f"{mins(bf_est['at_study_start']['wall_s'])} | {mins(bf_est['machine_rates']['wall_s'])} "
+        "| met |",
+        f"In bfloat16 (CPUs with AVX-512 BF16 or AMX only) the preset takes {mins(bf['wall_s'])}",
+        f"float32-like guesses ({bf_est['at_study_start']['over_measured']:.2f}×)",
+        f"In bfloat16 it takes {mins(bf['wall_s'])}",
+    ]
+    results_md += [
+        f"`docs/results/paper-bfloat16/`): **{mins(bf['wall_s'])}**, within the 90 min",
+        f"is {mins(bf['wall_floor_s'])}: {bf_nets['lstm']['epoch_floor_s']:.2f} s per LSTM "
+        f"epoch and {bf_nets['mlp']['epoch_floor_s']:.2f} s per MLP epoch",
+        f"The run took {bf['wall_over_floor']:.2f}× it",
+        f"the LSTMs trained at {bf_nets['lstm']['epoch_measured_s']:.2f} s per epoch "
+        f"({bf_nets['lstm']['over_floor']:.2f}× their bfloat16 floor; "
+        f"{nets['lstm']['epoch_measured_s'] / bf_nets['lstm']['epoch_measured_s']:.2f}× faster "
+        f"than the float32 run's {nets['lstm']['epoch_measured_s']:.2f} s)",
+        f"the MLPs at {bf_nets['mlp']['epoch_measured_s']:.2f} s ({bf_nets['mlp']['over_floor']:.2f}×",
+        f"The estimate from an empty store was {mins(bf_est['at_study_start']['wall_s'])} "
+        f"({bf_est['at_study_start']['over_measured']:.2f}× the measured), from this machine's "
+        f"earlier rates {mins(bf_est['machine_rates']['wall_s'])} "
+        f"({bf_est['machine_rates']['over_measured']:.2f}×)",
     ]
     return {"README.md": readme, "docs/speed.md": speed_md, "docs/results.md": results_md}
 
@@ -315,6 +343,12 @@ def test_a_changed_speed_figure_is_found(tmp_path):
     missing = _missing_speed_figures(root)
     assert "README.md: The paper preset takes 136.8 min end to end" in missing
     assert "docs/results.md: paper` with its defaults: **136.8 min**" in missing
+    path = root / "docs" / "results" / "speed" / "bench_study_paper_bfloat16_xeon.json"
+    doc = json.loads(_read(path))
+    doc["wall_s"] += 60.0
+    path.write_text(json.dumps(doc), encoding="utf-8")
+    missing = _missing_speed_figures(root)
+    assert "README.md: In bfloat16 it takes 81.3 min" in missing
 
 
 # ------------------------------------------------------------------------------- Layout
