@@ -317,37 +317,34 @@ def test_speed_figures_are_the_committed_benchmark_lines():
     assert first_run.count("**not met**") == 2  # the two timed rows, both missing the target
 
 
+def _change_speed_figure(root: Path, name: str, key: str, change) -> list[str]:
+    """Set ``key`` of docs/results/speed/``name`` to ``change(old value)`` under ``root``;
+    the speed quotes then missing."""
+    path = root / "docs" / "results" / "speed" / name
+    doc = json.loads(_read(path))
+    doc[key] = change(doc[key])
+    path.write_text(json.dumps(doc), encoding="utf-8")
+    return _missing_speed_figures(root)
+
+
 def test_a_changed_speed_figure_is_found(tmp_path):
     root = _copy_repo(tmp_path)
-    path = root / "docs" / "results" / "speed" / "bench_learning_xeon.json"
-    doc = json.loads(_read(path))
-    doc["speedup_bf16"] += 0.5
-    path.write_text(json.dumps(doc), encoding="utf-8")
-    assert [m for m in _missing_speed_figures(root) if m.startswith("docs/speed.md: bfloat16")]
-    path = root / "docs" / "results" / "speed" / "bench_demo_e2e_xeon.json"
-    doc = json.loads(_read(path))
-    doc["first_run_s"] += 1.0
-    path.write_text(json.dumps(doc), encoding="utf-8")
-    assert [m for m in _missing_speed_figures(root) if m.startswith("README.md: **")]
-    path = root / "docs" / "results" / "speed" / "bench_demo_stages_xeon.json"
-    doc = json.loads(_read(path))
-    doc["train_over_floor"] = 3.0
-    path.write_text(json.dumps(doc), encoding="utf-8")
-    missing = _missing_speed_figures(root)
+    missing = _change_speed_figure(root, "bench_learning_xeon.json", "speedup_bf16",
+                                   lambda v: v + 0.5)
+    assert [m for m in missing if m.startswith("docs/speed.md: bfloat16")]
+    missing = _change_speed_figure(root, "bench_demo_e2e_xeon.json", "first_run_s",
+                                   lambda v: v + 1.0)
+    assert [m for m in missing if m.startswith("README.md: **")]
+    missing = _change_speed_figure(root, "bench_demo_stages_xeon.json", "train_over_floor",
+                                   lambda v: 3.0)
     assert "README.md: trains at 3.0× the epoch's matrix products" in missing
     assert "docs/speed.md: The training runs at 3.0× it" in missing
-    path = root / "docs" / "results" / "speed" / "bench_study_paper_xeon.json"
-    doc = json.loads(_read(path))
-    doc["wall_s"] += 60.0
-    path.write_text(json.dumps(doc), encoding="utf-8")
-    missing = _missing_speed_figures(root)
+    missing = _change_speed_figure(root, "bench_study_paper_xeon.json", "wall_s",
+                                   lambda v: v + 60.0)
     assert "README.md: The paper preset takes 136.8 min end to end" in missing
     assert "docs/results.md: paper` with its defaults: **136.8 min**" in missing
-    path = root / "docs" / "results" / "speed" / "bench_study_paper_bfloat16_xeon.json"
-    doc = json.loads(_read(path))
-    doc["wall_s"] += 60.0
-    path.write_text(json.dumps(doc), encoding="utf-8")
-    missing = _missing_speed_figures(root)
+    missing = _change_speed_figure(root, "bench_study_paper_bfloat16_xeon.json", "wall_s",
+                                   lambda v: v + 60.0)
     assert "README.md: In bfloat16 it takes 81.3 min" in missing
 
 

@@ -88,8 +88,8 @@ def cell_name(task: TrainTask) -> str:
     content = task.content.replace(",", "+")
     # "A", "A+O+L"; a set of its own counts as "A-15-train-6-val" (a folder name)
     taught = re.sub("[^A-Za-z0-9+]+", "-", task.teaching_label).strip("-")
-    bits = "" if task.precision == "float32" else f"_{task.precision}"
-    return f"{task.network}_{content}_{task.timing}_s{task.seed}_on_{taught}{bits}_{digest}"
+    return (f"{task.network}_{content}_{task.timing}_s{task.seed}_on_{taught}"
+            f"{task.precision_suffix()}_{digest}")
 
 
 def _sidecar(path: Path) -> dict:

@@ -53,8 +53,7 @@ DEFAULT_RATES = {
 
 def _train_rate(task) -> str:
     """The rates' key of a training: its network's, and its precision's if not float32."""
-    bits = "" if task.precision == "float32" else f"_{task.precision}"
-    return f"train_{task.network}{bits}_per_epoch"
+    return f"train_{task.network}{task.precision_suffix()}_per_epoch"
 
 
 @dataclass

@@ -350,11 +350,16 @@ class TrainTask:
         val = [x for s in sets for x in s[len(s) - self.n_val:]]
         return train + val
 
+    def precision_suffix(self, sep: str = "_") -> str:
+        """``""`` for float32 (every name made before bfloat16 existed keeps its form), else
+        ``sep`` + the precision: the one tag of a bfloat16 training in its label, its cell
+        name and its rates key."""
+        return "" if self.precision == "float32" else f"{sep}{self.precision}"
+
     @property
     def label(self) -> str:
-        bits = "" if self.precision == "float32" else f" {self.precision}"
         return (f"train {self.network} [{self.content}] {self.timing} seed {self.seed}"
-                f"{bits}{self._on()}")
+                f"{self.precision_suffix(' ')}{self._on()}")
 
     def recipe(self):
         from ..presets import Recipe
