@@ -194,3 +194,40 @@ def test_feedback_sum_same_in_both_unit_systems():
         atol=1e-10,
     )
     np.testing.assert_allclose(ll.denormalize_f(ll.normalize_f(a)), a, rtol=1e-12)
+
+
+def test_best_weights_are_written_at_the_first_epoch_every_50_and_at_the_end(tmp_path, monkeypatch):
+    """``best.*`` is written at the first epoch, with each 50-epoch refresh and at the end
+    (not at every improvement, which cost a fifth of an MLP epoch), and what it holds is the
+    best epoch's weights, not the network's at the time of writing: checked against the
+    returned model and against a training that stops at the best epoch."""
+    from efb_pin.learning import checkpoint as ckpt
+    from efb_pin.learning import train as train_mod
+
+    writes = []
+    real = ckpt.save_checkpoint
+
+    def counting(path, model, sidecar, overwrite=False):
+        writes.append((path.stem, sidecar["epoch"]))
+        return real(path, model, sidecar, overwrite)
+
+    monkeypatch.setattr(train_mod, "save_checkpoint", counting)
+    recipe = Recipe(epochs=120, lr=3e-3)
+    run = tmp_path / "run"
+    res = train_lower_layer(TRAIN[:2], VAL[:1], "mlp", "theta", recipe, out_dir=run,
+                            progress=False, threads=1)
+    val = res.history["val_loss"]
+    best_by = {e: 1 + int(np.argmin(val[:e])) for e in (50, 100, 120)}
+    assert len(set(best_by.values())) == 3 and best_by[120] < 120, best_by  # a best that moves
+    assert [w for w in writes if w[0] == "best"] == [
+        ("best", 1), ("best", best_by[50]), ("best", best_by[100]), ("best", best_by[120])]
+    assert [w for w in writes if w[0] == "last"] == [("last", 50), ("last", 100), ("last", 120)]
+    loaded = load_lower_layer(run)
+    assert loaded.config["epoch"] == res.best_epoch == best_by[120]
+    for (k, a), (_, b) in zip(loaded.model.state_dict().items(), res.model.state_dict().items()):
+        assert torch.equal(a, b), k
+    stopped = train_lower_layer(TRAIN[:2], VAL[:1], "mlp", "theta",
+                                Recipe(epochs=res.best_epoch, lr=3e-3), progress=False, threads=1)
+    for (k, a), (_, b) in zip(loaded.model.state_dict().items(),
+                              stopped.model.state_dict().items()):
+        assert torch.equal(a, b), k  # the same weights a training ending there has

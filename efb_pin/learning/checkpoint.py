@@ -94,9 +94,10 @@ def _safetensors_bytes(tensors: dict, metadata: dict) -> bytes:
 
 
 def save_checkpoint(
-    path: str | os.PathLike, model: nn.Module, sidecar: dict, overwrite: bool = False
+    path: str | os.PathLike, model: nn.Module | dict, sidecar: dict, overwrite: bool = False
 ) -> Path:
-    """Write ``model``'s weights to ``path`` (.safetensors) and ``sidecar`` beside it (.json).
+    """Write ``model``'s weights (a module, or its ``state_dict()``) to ``path``
+    (.safetensors) and ``sidecar`` beside it (.json).
 
     Both are written atomically (weights first). The sidecar written also holds ``run_id``
     (:func:`run_identity`) and ``weights_sha256``; ``run_id`` and a few sidecar fields are
@@ -108,10 +109,8 @@ def save_checkpoint(
     side = p.with_suffix(".json")
     check_writable(p, overwrite)
     check_writable(side, overwrite)
-    tensors = {
-        k: v.detach().to("cpu", torch.float32).contiguous().clone()
-        for k, v in model.state_dict().items()
-    }
+    state = model.state_dict() if isinstance(model, nn.Module) else model
+    tensors = {k: v.detach().to("cpu", torch.float32).contiguous().clone() for k, v in state.items()}
     sidecar = {k: v for k, v in sidecar.items() if k not in ("run_id", "weights_sha256")}
     run_id = run_identity(sidecar)
     meta = {k: str(sidecar[k]) for k in _META_KEYS} | {"run_id": run_id}

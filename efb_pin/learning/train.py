@@ -11,9 +11,10 @@ The checkpoint pairs (weights + JSON sidecar) are written and read back by
 :mod:`efb_pin.learning.checkpoint`.
 
 The folder is built aside, in ``<run folder>.partial`` (:data:`PARTIAL_SUFFIX`): during the
-training it holds ``best.*`` as they improve and, every 50 epochs, ``last.*`` and
-``history.json`` (so a progress display reads ``<run folder>.partial/last.json``); at the
-end ``last.json`` of the final epoch is written last and the folder is renamed into place
+training it holds ``best.*`` from the first epoch on and, every 50 epochs, ``last.*``,
+``history.json`` and the best epoch so far in ``best.*`` (so a progress display reads
+``<run folder>.partial/last.json``); at the end ``best.*`` of the best epoch, then
+``last.json`` of the final epoch is written last and the folder is renamed into place
 whole (exchanged with the old one under ``overwrite``). The run folder is therefore
 absent, the old complete run or the new complete run, never a mix. An interrupted
 training leaves its ``.partial`` folder (loadable with ``allow_unfinished=True``); the next
@@ -337,6 +338,11 @@ class RunLog:
     in a ``finally`` clause (an interrupted training keeps its ``.partial`` folder), then
     :meth:`result`. ``net`` is read when a checkpoint is written: it must hold the epoch's
     weights when :meth:`record` and :meth:`finish` are called.
+
+    The best weights are kept in memory at every improvement but written to ``best.*``
+    only at the first epoch, with the 50-epoch refresh and at the end: about half of a
+    1000-epoch MLP training's epochs improve on the best, and writing each of them cost
+    ~30 ms, a fifth of the epoch (the trained tensors are the same either way).
     """
 
     def __init__(self, net: nn.Module, base: dict, recipe: Recipe, out: Path | None,
@@ -353,6 +359,7 @@ class RunLog:
         self.best_state = copy.deepcopy(net.state_dict())
         self.best_epoch, self.best_val, self.best_side = 0, math.inf, None
         self._last: tuple[int, float, float] | None = None
+        self._best_pending = False  # best_state improved since best.* was last written
         self.stage = StagedDir(out, overwrite, RUN_FILES, "run folder") if out is not None else None
 
     def _ow(self, name: str) -> bool:
@@ -360,21 +367,28 @@ class RunLog:
         self._written.add(name)
         return self.overwrite or was
 
-    def _save(self, name: str, sidecar: dict) -> None:
+    def _save(self, name: str, sidecar: dict, state: dict | None = None) -> None:
         save_checkpoint(
             self.stage.path / f"{name}.safetensors",
-            self.net,
+            self.net if state is None else state,
             sidecar,
             overwrite=self._ow(f"{name}.safetensors") | self._ow(f"{name}.json"),
         )
+
+    def _save_best(self) -> None:
+        """``best.*`` from the kept best weights, if they changed since the last write."""
+        if self.stage is not None and self._best_pending:
+            self._save("best", self.best_side, self.best_state)
+            self._best_pending = False
 
     def _save_history(self) -> None:
         write_text_atomic(self.stage.path / "history.json",
                           json.dumps(self.history, indent=1) + "\n", self._ow("history.json"))
 
     def record(self, epoch: int, train_loss: float, val_loss: float, val_masked: float) -> None:
-        """Epoch ``epoch`` is over: its losses into the history, the best weights kept (and
-        written), ``last.*`` and the history refreshed every 50 epochs. Raises
+        """Epoch ``epoch`` is over: its losses into the history, the best weights kept
+        (written at the first epoch), ``last.*``, ``best.*`` and the history refreshed every
+        50 epochs. Raises
         :class:`TrainingDiverged` on a non-finite loss."""
         if not math.isfinite(train_loss) or not math.isfinite(val_loss):
             raise TrainingDiverged(
@@ -390,9 +404,11 @@ class RunLog:
             self.best_epoch, self.best_val = epoch, val_loss
             self.best_state = copy.deepcopy(self.net.state_dict())
             self.best_side = _sidecar(self.base, epoch, train_loss, val_loss, "best")
-            if self.stage is not None:
-                self._save("best", self.best_side)
+            self._best_pending = True
+            if "best.json" not in self._written:  # the first: an interrupted run has one
+                self._save_best()
         if self.stage is not None and epoch % _SAVE_EVERY == 0 and epoch != self.recipe.epochs:
+            self._save_best()
             self._save("last", _sidecar(self.base, epoch, train_loss, val_loss, "last"))
             self._save_history()
 
@@ -401,6 +417,7 @@ class RunLog:
         then the folder published."""
         if self.stage is None:
             return
+        self._save_best()
         self._save_history()
         _plot_losses(self.stage.path / "loss.png", self.history, self.title, self._ow("loss.png"))
         self._save("last", _sidecar(self.base, *self._last, "last"))
