@@ -133,10 +133,14 @@ def test_effects_on_a_known_table():
                                ("lstm", "B"): "−0.01 [−0.02, +0.00]"}
 
 
-def test_a_number_changed_in_any_document_fails_the_check(tmp_path, capsys):
+def test_a_number_changed_in_any_document_fails_the_check(tmp_path, capsys, monkeypatch):
     tool = _tool()
     root = _copy_repo(tmp_path)
     assert tool.main(["--check", "--root", str(root)]) == 0
+    # only the documents change below, never the JSON: its tables are made once (each
+    # readme_blocks call takes ~4 s, and this test makes ten checks)
+    blocks = tool.readme_blocks(root / "docs" / "results")
+    monkeypatch.setattr(tool, "readme_blocks", lambda results_root: blocks)
     with_blocks = [p for p in tool.documents(root) if MARK.search(_read(p))]
     assert {p.name for p in with_blocks} >= {"README.md", "results.md", "beyond.md"}
     for path in with_blocks:

@@ -590,7 +590,13 @@ def _side_by_side(name: str, plain: list[dict], chars: list[str] | None):
         t = d["training"]
         return (t["network"], t["content"], t["timing"], taught(t))
 
-    groups = plots.ordered(group(d) for d in plain)
+    keys = [group(d) for d in plain]  # once per document: the loop below looks them up
+    by_group: dict[tuple, list[dict]] = {}
+    by_char: dict[tuple, list[dict]] = {}
+    for k, d in zip(keys, plain):  # each list keeps the documents' order
+        by_group.setdefault(k, []).append(d)
+        by_char.setdefault((k, d["character"]), []).append(d)
+    groups = plots.ordered(keys)
     groups.sort(key=lambda g: {"mlp": 0, "lstm": 1}.get(g[0], 9))  # stable: the study's order
     vary_timing = len({g[2] for g in groups}) > 1
     vary_taught = len({g[3] for g in groups}) > 1
@@ -604,7 +610,7 @@ def _side_by_side(name: str, plain: list[dict], chars: list[str] | None):
     body = []
     for g in groups:
         for c in (chars or [None]):
-            sel = [d for d in plain if group(d) == g and (c is None or d["character"] == c)]
+            sel = by_group[g] if c is None else by_char.get((g, c), [])
             if not sel:
                 continue
             line = [g[0], f"[{g[1].replace(',', ', ')}]"] + ([g[2]] if vary_timing else []) + (
