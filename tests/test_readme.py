@@ -199,6 +199,7 @@ def _speed_quotes(root: Path) -> dict[str, list[str]]:
     e2e = json.loads(_read(speed / "bench_demo_e2e_xeon.json"))
     stages = json.loads(_read(speed / "bench_demo_stages_xeon.json"))
     avx2 = json.loads(_read(speed / "bench_demo_stages_xeon_avx2_200epochs.json"))
+    clone = json.loads(_read(speed / "bench_demo_e2e_xeon_fresh_clone.json"))
     learn = json.loads(_read(speed / "bench_learning_xeon.json"))
     alt = json.loads(_read(speed / "epoch_alternatives_xeon.json"))
     alt2 = json.loads(_read(speed / "epoch_alternatives_xeon_avx2_emulated.json"))
@@ -227,6 +228,11 @@ def _speed_quotes(root: Path) -> dict[str, list[str]]:
         return " | ".join(f"{d['epoch_ms'][way]:.1f} ms = {d['over_floor'][way]:.2f}×"
                           for d in (alt, alt2))
     speed_md = [
+        f"took {clone['first_run_s']:.1f} s against a budget of {clone['budget_s']:.1f} s: "
+        f"its floor measured {clone['floor_epoch_ms']:.1f} ms per epoch, not "
+        f"{e2e['floor_epoch_ms']:.1f}",
+        f"by the same factor, {clone['first_run_s'] / clone['budget_s']:.2f} against "
+        f"{e2e['first_run_s'] / e2e['budget_s']:.2f}",
         f"{learn['wall_s']['float32']:.1f} s, {learn['epoch_ms']:.0f} ms/epoch, "
         f"{learn['epoch_over_floor']:.2f}× its floor at the recipe's own shapes "
         f"({learn['floor_epoch_ms']:.1f} ms/epoch)",
@@ -350,6 +356,9 @@ def test_a_changed_speed_figure_is_found(tmp_path):
     missing = _change_speed_figure(root, "bench_study_paper_bfloat16_xeon.json", "wall_s",
                                    lambda v: v + 60.0)
     assert "README.md: In bfloat16 it takes 81.3 min" in missing
+    missing = _change_speed_figure(root, "bench_demo_e2e_xeon_fresh_clone.json",
+                                   "floor_epoch_ms", lambda v: 80.0)
+    assert [m for m in missing if "its floor measured 80.0 ms per epoch" in m]
 
 
 # ------------------------------------------------------------------------------- Layout
