@@ -1,13 +1,18 @@
 """Networks trained together (efb_pin.learning.batched) against each trained alone.
 
 The independent answer is ``train_lower_layer`` with the same seed: each network of a batched
-training must follow it step for step. The MLP's batched products are the alone ones' BLAS
-calls (one per network), so it is compared bit for bit; the LSTM is a hand-written cell
-against oneDNN's, so it is compared within the portability tolerance of
-``tests/test_golden.py`` (losses relative 1e-6, update of the weights relative 1e-4; the
-spread between CPU code paths there is 6.7e-8 and 2.8e-6). Measured here (Intel Xeon,
-AVX-512, torch 2.13): 20 epochs of the LSTM deviate by at most 2.4e-7 in the validation
-losses, 1.7e-7 in the training losses and 1.7e-6 in the update, the best epoch equal.
+training must follow it step for step. Both networks are compared within the portability
+tolerance of ``tests/test_golden.py`` (losses relative 1e-6, update of the weights relative
+1e-4; the spread between CPU code paths there is 6.7e-8 and 2.8e-6), the best epoch equal:
+
+- the LSTM is a hand-written cell against oneDNN's. Measured (Intel Xeon, AVX-512, torch
+  2.13): 20 epochs deviate by at most 2.4e-7 in the validation losses, 1.7e-7 in the training
+  losses and 1.7e-6 in the update;
+- the MLP's batched products (``bmm``) are not the alone training's ``mm`` calls. With MKL's
+  AVX-512 kernels they happen to give the same bits (20 epochs, seeds 0 and 3: deviation 0,
+  also with the SSE4 code path), with its AVX2 kernels (``MKL_ENABLE_INSTRUCTIONS=AVX2``, as
+  on an AMD Zen 2) they do not: 1.7e-7 in the losses, 7.0e-7 in the update. This test
+  compared them bit for bit until session 12, and so failed on an AVX2-only CPU.
 """
 
 from __future__ import annotations
@@ -95,13 +100,14 @@ def test_stacked_forward_and_gradient_are_each_networks(kind):
             assert torch.equal(a, b), n1
 
 
-def test_mlp_together_is_alone_bit_for_bit():
+def test_mlp_together_is_alone_within_tolerance():
     alone, together = _compare("mlp", 3, [0, 3])
-    for a, b in zip(alone, together):
-        assert a.history == b.history
+    for seed, a, b in zip([0, 3], alone, together):
+        assert a.history["epoch"] == b.history["epoch"]
+        assert _rel(b.history["val_loss"], a.history["val_loss"]) <= LOSS_RTOL
+        assert _rel(b.history["train_loss"], a.history["train_loss"]) <= LOSS_RTOL
         assert a.best_epoch == b.best_epoch
-        for k, v in a.model.state_dict().items():
-            assert torch.equal(v, b.model.state_dict()[k]), k
+        assert _update_rel("mlp", seed, a, b) <= UPDATE_REL
 
 
 def test_lstm_together_is_alone_within_tolerance():

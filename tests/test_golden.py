@@ -53,7 +53,11 @@ float32 pieces in their 7th digit and nothing else. The tolerances in :data:`TOL
 the code-path spread with a margin and well below what a 1 % change of a friction
 coefficient, of a controller gain or of the learning rate does;
 ``test_a_one_percent_change_fails`` checks the second half of that sentence every run.
-``.ci/run`` runs this file under the two other code paths (``python tests/test_golden.py --ci``).
+``.ci/run`` runs the README's whole test command, these tests with it, under the two other code
+paths (``python tests/test_golden.py --ci --suite``; ``--ci`` alone: this file only). The whole
+command, because a test elsewhere can hold a promise only one code path keeps: until session 12
+``tests/test_batched_training.py`` compared the MLP trained in a batch with its alone twin bit
+for bit, true with MKL's AVX-512 kernels and false with its AVX2 ones (an AMD Zen 2's).
 """
 
 from __future__ import annotations
@@ -402,27 +406,30 @@ def _measure() -> None:
     print(json.dumps({"tolerance": TOL, **rows}, indent=1))
 
 
-def _ci() -> int:
-    """Run this file's tests under every selected code path but the native one (the native
-    run is the README's test command); exit status 1 if any fails."""
+def _ci(suite: bool = False) -> int:
+    """Run this file's tests (``suite``: the README's whole test command, ``python -m
+    pytest``, of which they are a part) under every selected code path but the native one
+    (the native run is the README's test command itself); exit status 1 if any fails."""
+    what = "the README's test command" if suite else "golden tests"
+    args = ([] if suite else ["-p", "no:xdist", "-q", __file__])
     failed = []
     for name, env in CODE_PATHS.items():
         if not env:
             continue
-        print(f"golden tests under the {name} code path: "
+        print(f"{what} under the {name} code path: "
               + " ".join(f"{k}={v!r}" for k, v in env.items()), flush=True)
-        r = subprocess.run([sys.executable, "-m", "pytest", "-p", "no:xdist", "-p",
-                            "no:cacheprovider", "-q", __file__], env={**os.environ, **env})
+        r = subprocess.run([sys.executable, "-m", "pytest", "-p", "no:cacheprovider", *args],
+                           env={**os.environ, **env}, cwd=Path(__file__).parents[1])
         if r.returncode:
             failed.append(name)
-    print("golden tests: " + (f"FAILED under {', '.join(failed)}" if failed
-                              else f"passed under {', '.join(n for n in CODE_PATHS if n != 'native')}"))
+    print(f"{what}: " + (f"FAILED under {', '.join(failed)}" if failed
+                         else f"passed under {', '.join(n for n in CODE_PATHS if n != 'native')}"))
     return 1 if failed else 0
 
 
 if __name__ == "__main__":
     if "--ci" in sys.argv:
-        sys.exit(_ci())
+        sys.exit(_ci(suite="--suite" in sys.argv))
     if "--write" in sys.argv:
         GOLDEN.write_text(json.dumps(fingerprints(), indent=1) + "\n")
         print(f"wrote {GOLDEN}")
