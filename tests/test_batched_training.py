@@ -171,13 +171,13 @@ def test_bad_input_is_refused_before_training(tmp_path):
 @pytest.mark.integration
 @pytest.mark.parametrize("kind,epochs", [("mlp", 30), ("lstm", 20)])
 def test_together_is_alone_over_many_epochs(kind, epochs):
-    """Three seeds of one cell, 20-30 epochs: the MLP bit for bit, the LSTM within the golden
-    tolerances (deviations measured: module docstring)."""
+    """Three seeds of one cell, 20-30 epochs, within the golden tolerances (deviations
+    measured: module docstring; the MLP's are 0 with MKL's AVX-512 kernels, not with its
+    AVX2 ones)."""
     alone, together = _compare(kind, epochs, [0, 1, 2], T=300)
     for seed, a, b in zip([0, 1, 2], alone, together):
         assert a.best_epoch == b.best_epoch
-        if kind == "mlp":
-            assert a.history == b.history
+        assert a.history["epoch"] == b.history["epoch"]
         assert _rel(b.history["val_loss"], a.history["val_loss"]) <= LOSS_RTOL
         assert _rel(b.history["train_loss"], a.history["train_loss"]) <= LOSS_RTOL
         assert _update_rel(kind, seed, a, b) <= UPDATE_REL
