@@ -100,23 +100,23 @@ def test_stacked_forward_and_gradient_are_each_networks(kind):
             assert torch.equal(a, b), n1
 
 
-def test_mlp_together_is_alone_within_tolerance():
-    alone, together = _compare("mlp", 3, [0, 3])
-    for seed, a, b in zip([0, 3], alone, together):
+def _assert_each_follows_alone(kind, seeds, alone, together) -> None:
+    """Each network of ``together`` is its alone twin within the golden tolerances: the same
+    epochs and best epoch, losses within LOSS_RTOL, weight update within UPDATE_REL."""
+    for seed, a, b in zip(seeds, alone, together):
         assert a.history["epoch"] == b.history["epoch"]
+        assert a.best_epoch == b.best_epoch
         assert _rel(b.history["val_loss"], a.history["val_loss"]) <= LOSS_RTOL
         assert _rel(b.history["train_loss"], a.history["train_loss"]) <= LOSS_RTOL
-        assert a.best_epoch == b.best_epoch
-        assert _update_rel("mlp", seed, a, b) <= UPDATE_REL
+        assert _update_rel(kind, seed, a, b) <= UPDATE_REL
+
+
+def test_mlp_together_is_alone_within_tolerance():
+    _assert_each_follows_alone("mlp", [0, 3], *_compare("mlp", 3, [0, 3]))
 
 
 def test_lstm_together_is_alone_within_tolerance():
-    alone, together = _compare("lstm", 2, [0, 1], T=120)
-    for seed, a, b in zip([0, 1], alone, together):
-        assert _rel(b.history["val_loss"], a.history["val_loss"]) <= LOSS_RTOL
-        assert _rel(b.history["train_loss"], a.history["train_loss"]) <= LOSS_RTOL
-        assert a.best_epoch == b.best_epoch
-        assert _update_rel("lstm", seed, a, b) <= UPDATE_REL
+    _assert_each_follows_alone("lstm", [0, 1], *_compare("lstm", 2, [0, 1], T=120))
 
 
 def test_run_folders_and_sidecar(tmp_path):
@@ -174,10 +174,4 @@ def test_together_is_alone_over_many_epochs(kind, epochs):
     """Three seeds of one cell, 20-30 epochs, within the golden tolerances (deviations
     measured: module docstring; the MLP's are 0 with MKL's AVX-512 kernels, not with its
     AVX2 ones)."""
-    alone, together = _compare(kind, epochs, [0, 1, 2], T=300)
-    for seed, a, b in zip([0, 1, 2], alone, together):
-        assert a.best_epoch == b.best_epoch
-        assert a.history["epoch"] == b.history["epoch"]
-        assert _rel(b.history["val_loss"], a.history["val_loss"]) <= LOSS_RTOL
-        assert _rel(b.history["train_loss"], a.history["train_loss"]) <= LOSS_RTOL
-        assert _update_rel(kind, seed, a, b) <= UPDATE_REL
+    _assert_each_follows_alone(kind, [0, 1, 2], *_compare(kind, epochs, [0, 1, 2], T=300))
